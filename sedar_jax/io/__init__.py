@@ -1,0 +1,1 @@
+"""Host-side IO (numpy, opencv, yaml only): maps, sequences, TUM trajectories."""

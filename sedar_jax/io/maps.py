@@ -1,0 +1,328 @@
+"""Semantic floorplans in the ROS map_server format (plus ``labels`` and ``classes``).
+
+See ``shared/spec/dataset-format.md``. Conventions, exactly as map_server:
+
+* ``origin`` = (x, y, yaw) of the *lower-left corner* of the lower-left pixel, metres/rad.
+* Image row 0 is the *top* of the map (largest y). Every array in this project is kept
+  in image order: ``grid[row, col]`` with row 0 at the top.
+* World point -> pixel: rotate by -yaw about the origin to get map-aligned (u, v), then
+  ``col = floor(u / res)``, ``row = H - 1 - floor(v / res)``. The centre of pixel
+  (row, col) is at u = (col + 0.5) res, v = (H - row - 0.5) res. (AMCL's own grid puts
+  cell *centres* at origin + i res: mixing the two biases every pose by half a cell.)
+* Occupancy as a ``nav_msgs/OccupancyGrid``: 0 free, 100 occupied, -1 unknown, from the
+  ``trinary`` (default), ``scale`` or ``raw`` modes of map_server.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from sedar_jax.errors import InputError
+
+FREE = 0
+OCCUPIED = 100
+UNKNOWN = -1
+KNOWN_CLASS_NAMES = ("wall", "door", "window")
+_MODES = ("trinary", "scale", "raw")
+
+
+@dataclass(frozen=True)
+class SemanticMap:
+    """A semantic floorplan: occupancy grid + class-id image, both in image order.
+
+    Attributes:
+        occupancy: i8[H, W], 0 free / 100 occupied / -1 unknown.
+        labels: u8[H, W], class id per cell (0 = no class).
+        classes: class id -> name, ids in 1..255.
+        resolution: metres per pixel.
+        origin: (x, y, yaw) of the lower-left pixel's outer corner, metres / rad.
+        source: the YAML file it came from (for messages), or "" when built in memory.
+    """
+
+    occupancy: np.ndarray
+    labels: np.ndarray
+    classes: dict[int, str]
+    resolution: float
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    source: str = ""
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def height(self) -> int:
+        return int(self.occupancy.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.occupancy.shape[1])
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """(width, height) of the map in metres."""
+        return self.width * self.resolution, self.height * self.resolution
+
+    def class_id(self, name: str) -> int | None:
+        """The id of the class called ``name``, or None if the map has no such class."""
+        for cid, cname in self.classes.items():
+            if cname == name:
+                return cid
+        return None
+
+    def world_to_pixel(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World (x, y) in metres -> integer (row, col); may fall outside the image."""
+        ox, oy, yaw = self.origin
+        dx, dy = np.asarray(x, np.float64) - ox, np.asarray(y, np.float64) - oy
+        c, s = math.cos(yaw), math.sin(yaw)
+        u, v = c * dx + s * dy, -s * dx + c * dy
+        col = np.floor(u / self.resolution).astype(np.int64)
+        row = self.height - 1 - np.floor(v / self.resolution).astype(np.int64)
+        return row, col
+
+    def pixel_to_world(self, row: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Centre of pixel (row, col) -> world (x, y) in metres."""
+        ox, oy, yaw = self.origin
+        u = (np.asarray(col, np.float64) + 0.5) * self.resolution
+        v = (self.height - np.asarray(row, np.float64) - 0.5) * self.resolution
+        c, s = math.cos(yaw), math.sin(yaw)
+        return ox + c * u - s * v, oy + s * u + c * v
+
+    def mask(self, name: str) -> np.ndarray:
+        """bool[H, W]: cells labelled with class ``name`` (all False if absent)."""
+        cid = self.class_id(name)
+        if cid is None:
+            return np.zeros(self.labels.shape, bool)
+        return self.labels == cid
+
+
+def _fail(source: Path | str, fieldname: str, problem: str) -> InputError:
+    return InputError(source, fieldname, problem)
+
+
+def _read_yaml(path: Path) -> dict:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise _fail(path, "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _fail(path, "", f"cannot read file ({exc.__class__.__name__})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise _fail(path, "", f"malformed YAML{where}") from None
+    if not isinstance(data, dict):
+        raise _fail(path, "", "expected a YAML mapping of map_server keys")
+    return data
+
+
+def _number(path: Path, data: dict, key: str, default: float | None = None) -> float:
+    if key not in data:
+        if default is None:
+            raise _fail(path, key, "missing required key")
+        return default
+    value = data[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _fail(path, key, f"expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise _fail(path, key, f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _parse_origin(path: Path, data: dict) -> tuple[float, float, float]:
+    if "origin" not in data:
+        raise _fail(path, "origin", "missing required key")
+    origin = data["origin"]
+    if not isinstance(origin, (list, tuple)) or len(origin) != 3:
+        raise _fail(path, "origin", f"expected [x, y, yaw], got {origin!r}")
+    values = []
+    for v in origin:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise _fail(path, "origin", f"expected three finite numbers, got {origin!r}")
+        values.append(float(v))
+    return values[0], values[1], values[2]
+
+
+def parse_classes(source: Path | str, raw: object) -> dict[int, str]:
+    """Validate a ``classes`` mapping (id -> name); ids 1..255, names unique."""
+    if raw is None:
+        return {}
+    if not isinstance(raw, dict):
+        raise _fail(source, "classes", f"expected a mapping of id to name, got {raw!r}")
+    classes: dict[int, str] = {}
+    for key, name in raw.items():
+        try:
+            cid = int(key)
+        except (TypeError, ValueError):
+            raise _fail(source, "classes", f"class id {key!r} is not an integer") from None
+        if isinstance(key, bool) or isinstance(key, float) or not 1 <= cid <= 255:
+            raise _fail(source, "classes", f"class id {key!r} must be an integer in 1..255")
+        if not isinstance(name, str) or not name.strip():
+            raise _fail(source, "classes", f"class {cid} needs a non-empty name, got {name!r}")
+        if name in classes.values():
+            raise _fail(source, "classes", f"class name {name!r} is used twice")
+        classes[cid] = name.strip()
+    return dict(sorted(classes.items()))
+
+
+def _read_image(yaml_path: Path, key: str, name: object) -> tuple[Path, np.ndarray]:
+    if not isinstance(name, str) or not name:
+        raise _fail(yaml_path, key, f"expected a file name, got {name!r}")
+    image_path = Path(name) if Path(name).is_absolute() else yaml_path.parent / name
+    if not image_path.is_file():
+        raise _fail(yaml_path, key, f"image file {image_path} not found")
+    image = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
+    if image is None or image.size == 0:
+        raise _fail(image_path, "", "cannot decode image (corrupt or unsupported format)")
+    return image_path, image
+
+
+def occupancy_from_image(
+    image: np.ndarray, negate: bool, occupied_thresh: float, free_thresh: float, mode: str
+) -> np.ndarray:
+    """map_server's pixel -> OccupancyGrid conversion (i8[H, W]).
+
+    Colour images are averaged over their colour channels; a fully transparent pixel
+    (alpha 0) is unknown in trinary and scale modes, as map_server does.
+    """
+    alpha = None
+    if image.ndim == 3:
+        if image.shape[2] == 4:
+            alpha = image[:, :, 3]
+            image = image[:, :, :3]
+        value = image.astype(np.float64).mean(axis=2)
+    else:
+        value = image.astype(np.float64)
+    max_value = 65535.0 if image.dtype == np.uint16 else 255.0
+    if mode == "raw":
+        return np.clip(value, -128, 127).astype(np.int8)
+    occ = value / max_value if negate else (max_value - value) / max_value
+    grid = np.full(value.shape, UNKNOWN, np.int8)
+    grid[occ > occupied_thresh] = OCCUPIED
+    grid[occ < free_thresh] = FREE
+    if mode == "scale":
+        between = (occ <= occupied_thresh) & (occ >= free_thresh)
+        ratio = (occ[between] - free_thresh) / (occupied_thresh - free_thresh)
+        grid[between] = np.clip(np.floor(99 * ratio), 1, 99).astype(np.int8)
+    if alpha is not None:
+        grid[alpha == 0] = UNKNOWN
+    return grid
+
+
+def load_map(path: str | Path) -> SemanticMap:
+    """Load a map_server YAML (+ occupancy image, + optional ``labels``/``classes``).
+
+    A map without ``labels`` is a plain occupancy map: every label is 0 and it has no
+    classes (fine for ``amcl`` mode). Raises :class:`InputError` on any bad input.
+    """
+    path = Path(path)
+    data = _read_yaml(path)
+    if "image" not in data:
+        raise _fail(path, "image", "missing required key")
+    resolution = _number(path, data, "resolution")
+    if resolution <= 0:
+        raise _fail(path, "resolution", f"must be > 0, got {resolution}")
+    origin = _parse_origin(path, data)
+    negate_raw = data.get("negate", 0)
+    if negate_raw not in (0, 1, True, False):
+        raise _fail(path, "negate", f"expected 0 or 1, got {negate_raw!r}")
+    occupied_thresh = _number(path, data, "occupied_thresh", 0.65)
+    free_thresh = _number(path, data, "free_thresh", 0.196)
+    if not 0.0 <= free_thresh < occupied_thresh <= 1.0:
+        raise _fail(
+            path,
+            "free_thresh",
+            f"need 0 <= free_thresh < occupied_thresh <= 1, got {free_thresh} and {occupied_thresh}",
+        )
+    mode = data.get("mode", "trinary")
+    if mode not in _MODES:
+        raise _fail(path, "mode", f"expected one of {', '.join(_MODES)}, got {mode!r}")
+
+    image_path, image = _read_image(path, "image", data["image"])
+    if image.ndim == 3 and image.shape[2] not in (3, 4):
+        raise _fail(image_path, "", f"unsupported channel count {image.shape[2]}")
+    occupancy = occupancy_from_image(image, bool(negate_raw), occupied_thresh, free_thresh, mode)
+
+    classes = parse_classes(path, data.get("classes"))
+    if "labels" in data:
+        labels_path, labels = _read_image(path, "labels", data["labels"])
+        if labels.ndim != 2 or labels.dtype != np.uint8:
+            raise _fail(labels_path, "", "label image must be 8-bit single-channel class ids")
+        if labels.shape != occupancy.shape:
+            raise _fail(
+                labels_path,
+                "",
+                f"label image is {labels.shape[1]}x{labels.shape[0]} but the map image "
+                f"{image_path.name} is {occupancy.shape[1]}x{occupancy.shape[0]}",
+            )
+        present = set(np.unique(labels).tolist()) - {0}
+        unknown = sorted(present - set(classes))
+        if unknown:
+            raise _fail(labels_path, "classes", f"label ids {unknown} are not named in classes of {path.name}")
+    else:
+        labels = np.zeros(occupancy.shape, np.uint8)
+
+    if not np.any(occupancy == FREE):
+        raise _fail(path, "image", "the map has no free cell")
+    meta = {
+        "negate": int(bool(negate_raw)),
+        "occupied_thresh": occupied_thresh,
+        "free_thresh": free_thresh,
+        "mode": mode,
+    }
+    return SemanticMap(
+        occupancy=occupancy,
+        labels=labels,
+        classes=classes,
+        resolution=resolution,
+        origin=origin,
+        source=str(path),
+        meta=meta,
+    )
+
+
+def occupancy_to_image(occupancy: np.ndarray) -> np.ndarray:
+    """OccupancyGrid values -> 8-bit trinary image (254 free, 0 occupied, 205 unknown)."""
+    image = np.full(occupancy.shape, 205, np.uint8)
+    image[occupancy == FREE] = 254
+    image[occupancy == OCCUPIED] = 0
+    return image
+
+
+def save_map(semantic_map: SemanticMap, directory: str | Path, stem: str = "map") -> Path:
+    """Write ``stem.yaml``, ``stem.pgm`` and ``labels.png`` into ``directory``.
+
+    Files are written atomically (temporary name, then rename). Returns the YAML path.
+    """
+    from sedar_jax.io.atomic import atomic_write_bytes, atomic_write_text
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    ok, pgm = cv2.imencode(".pgm", occupancy_to_image(semantic_map.occupancy))
+    ok2, png = cv2.imencode(".png", semantic_map.labels.astype(np.uint8))
+    if not (ok and ok2):
+        raise RuntimeError("opencv failed to encode the map images")
+    atomic_write_bytes(directory / f"{stem}.pgm", pgm.tobytes())
+    labels_name = "labels.png" if stem == "map" else f"{stem}_labels.png"
+    atomic_write_bytes(directory / labels_name, png.tobytes())
+    ox, oy, oyaw = semantic_map.origin
+    classes = ", ".join(f"{k}: {v}" for k, v in sorted(semantic_map.classes.items()))
+    text = (
+        f"image: {stem}.pgm\n"
+        f"resolution: {semantic_map.resolution!r}\n"
+        f"origin: [{ox!r}, {oy!r}, {oyaw!r}]\n"
+        "negate: 0\n"
+        "occupied_thresh: 0.65\n"
+        "free_thresh: 0.196\n"
+        "mode: trinary\n"
+        f"labels: {labels_name}\n"
+        f"classes: {{{classes}}}\n"
+    )
+    yaml_path = directory / f"{stem}.yaml"
+    atomic_write_text(yaml_path, text)
+    return yaml_path

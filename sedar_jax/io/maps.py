@@ -160,7 +160,7 @@ def parse_classes(source: Path | str, raw: object) -> dict[int, str]:
             cid = int(key)
         except (TypeError, ValueError):
             raise _fail(source, "classes", f"class id {key!r} is not an integer") from None
-        if isinstance(key, bool) or isinstance(key, float) or not 1 <= cid <= 255:
+        if isinstance(key, (bool, float)) or not 1 <= cid <= 255:
             raise _fail(source, "classes", f"class id {key!r} must be an integer in 1..255")
         if not isinstance(name, str) or not name.strip():
             raise _fail(source, "classes", f"class {cid} needs a non-empty name, got {name!r}")
@@ -263,7 +263,9 @@ def load_map(path: str | Path) -> SemanticMap:
         present = set(np.unique(labels).tolist()) - {0}
         unknown = sorted(present - set(classes))
         if unknown:
-            raise _fail(labels_path, "classes", f"label ids {unknown} are not named in classes of {path.name}")
+            raise _fail(
+                labels_path, "classes", f"label ids {unknown} are not named in classes of {path.name}"
+            )
     else:
         labels = np.zeros(occupancy.shape, np.uint8)
 

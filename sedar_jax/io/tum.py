@@ -18,7 +18,7 @@ from sedar_jax.io.atomic import atomic_write_text
 def yaw_to_quaternion(yaw: np.ndarray) -> np.ndarray:
     """f64[T] yaw (rad) -> f64[T, 4] (qx, qy, qz, qw)."""
     yaw = np.asarray(yaw, np.float64)
-    q = np.zeros(yaw.shape + (4,))
+    q = np.zeros((*yaw.shape, 4))
     q[..., 2] = np.sin(yaw / 2)
     q[..., 3] = np.cos(yaw / 2)
     return q
@@ -41,7 +41,7 @@ def format_tum(stamps: np.ndarray, poses: np.ndarray) -> str:
     quats = yaw_to_quaternion(poses[:, 2])
     lines = [
         f"{t:.9f} {p[0]:.9f} {p[1]:.9f} 0.000000000 {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}"
-        for t, p, q in zip(stamps, poses, quats)
+        for t, p, q in zip(stamps, poses, quats, strict=True)
     ]
     return "\n".join(lines) + "\n"
 
@@ -72,7 +72,9 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             continue
         parts = stripped.replace(",", " ").split()
         if len(parts) != 8:
-            raise InputError(path, f"line {number}", f"expected 8 columns (stamp x y z qx qy qz qw), got {len(parts)}")
+            raise InputError(
+                path, f"line {number}", f"expected 8 columns (stamp x y z qx qy qz qw), got {len(parts)}"
+            )
         try:
             values = [float(p) for p in parts]
         except ValueError:

@@ -1,0 +1,256 @@
+"""High-level Python API: build a filter for a map and a sensor, run it on a sequence
+or feed it one frame at a time (online, as a robot would).
+
+Example::
+
+    import jax
+    from sedar_jax.api import Localiser
+    from sedar_jax.config import Settings
+    from sedar_jax.io.sequence import load_sequence
+
+    seq = load_sequence("my_sequence/")
+    loc = Localiser.for_sequence(seq, mode="rays", settings=Settings(max_particles=20000))
+    result = loc.run_sequence(jax.random.key(0), seq, init="global")
+    print(result.poses[-1], result.info["localised"][-1])
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence as SequenceABC
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sedar_jax.config import FilterConfig, FilterParams, Settings, make_config, make_params
+from sedar_jax.errors import InputError
+from sedar_jax.fields import FieldsReport, MapFields, build_fields
+from sedar_jax.io.maps import SemanticMap
+from sedar_jax.pf.filter import (
+    FilterState,
+    FrameInput,
+    StepInfo,
+    build_run,
+    build_step,
+    init_gaussian,
+    init_global,
+)
+
+ROOM_INIT_STD = (2.0, 2.0, 2.0)  # the paper's room-level start: 2 m, 2 m, 2 rad
+
+
+def enable_compilation_cache(directory: str | os.PathLike | None = None) -> None:
+    """Turn on JAX's persistent compilation cache (compiles are slow on 2 cores)."""
+    directory = directory or os.environ.get("SEDAR_JAX_CACHE") or Path.home() / ".cache" / "sedar_jax" / "jax"
+    Path(directory).mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(directory))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def odometry_deltas(odom: np.ndarray) -> np.ndarray:
+    """Per-frame motion in the previous frame's base frame, computed in float64.
+
+    Args:
+        odom: f64[T, 3] absolute odometry x, y (m), theta (rad), fixed odom frame.
+
+    Returns:
+        f32[T, 3] deltas; row 0 is zero. Only relative motion is used, so the
+        (possibly large) absolute odometry values never reach float32.
+    """
+    odom = np.asarray(odom, np.float64)
+    d = np.zeros_like(odom)
+    dx, dy = np.diff(odom[:, 0]), np.diff(odom[:, 1])
+    c, s = np.cos(odom[:-1, 2]), np.sin(odom[:-1, 2])
+    d[1:, 0] = c * dx + s * dy
+    d[1:, 1] = -s * dx + c * dy
+    d[1:, 2] = (np.diff(odom[:, 2]) + np.pi) % (2 * np.pi) - np.pi
+    return d.astype(np.float32)
+
+
+@dataclass
+class RunResult:
+    """Output of :meth:`Localiser.run_sequence`.
+
+    Attributes:
+        stamps: f64[T] frame stamps (s).
+        poses: f64[T, 3] estimate after each frame (x, y, theta; map frame).
+        covariance: f64[T, 3, 3].
+        info: per-frame diagnostics as numpy arrays (fields of :class:`StepInfo`).
+        final_state: the filter state after the last frame.
+    """
+
+    stamps: np.ndarray
+    poses: np.ndarray
+    covariance: np.ndarray
+    info: dict[str, np.ndarray]
+    final_state: FilterState
+
+
+def _check_scan_arrays(label: np.ndarray, range_: np.ndarray, num_columns: int, source: str) -> None:
+    if label.shape[-1] != num_columns or range_.shape[-1] != num_columns:
+        raise InputError(
+            source, "label/range", f"expected {num_columns} columns, got {label.shape}, {range_.shape}"
+        )
+
+
+class Localiser:
+    """A SeDAR filter bound to one map, one sensor layout and one configuration.
+
+    The compiled step and scan are cached on the instance: changing ``params`` (a
+    :class:`FilterParams`) never recompiles; changing the config makes a new Localiser.
+    """
+
+    def __init__(
+        self,
+        semantic_map: SemanticMap,
+        mode: str,
+        bearing: np.ndarray,
+        range_max: float,
+        settings: Settings | None = None,
+        sensor_offset: np.ndarray | None = None,
+        fixed_particles: bool = False,
+        init_region: np.ndarray | None = None,
+    ) -> None:
+        self.settings = settings or Settings()
+        self.map = semantic_map
+        fields_np, self.report = build_fields(semantic_map, init_region)
+        self.fields: MapFields = jax.device_put(fields_np)
+        self.config: FilterConfig = make_config(self.settings, mode, fixed_particles)
+        self.params: FilterParams = jax.device_put(
+            make_params(self.settings, self.report.class_names, float(range_max), sensor_offset)
+        )
+        self.bearing = np.asarray(bearing, np.float32)
+        self._step = jax.jit(build_step(self.config, self.bearing))
+        self._run = jax.jit(build_run(self.config, self.bearing))
+
+    @classmethod
+    def for_sequence(
+        cls, sequence: Any, mode: str, settings: Settings | None = None, **kwargs: Any
+    ) -> Localiser:
+        """A Localiser for a loaded :class:`sedar_jax.io.sequence.Sequence`."""
+        return cls(
+            sequence.map,
+            mode,
+            sequence.bearing,
+            float(sequence.range_max),
+            settings,
+            sensor_offset=sequence.sensor_offset,
+            **kwargs,
+        )
+
+    @property
+    def fields_report(self) -> FieldsReport:
+        return self.report
+
+    def with_params(self, **changes: Any) -> FilterParams:
+        """A copy of the params with some leaves replaced (cast to float32)."""
+        return self.params._replace(**{k: jnp.asarray(v, jnp.float32) for k, v in changes.items()})
+
+    def init_global(self, key: jax.Array, num_particles: int | None = None) -> FilterState:
+        """Uniform over the building's free space (all ``max_particles`` by default)."""
+        return init_global(key, self.fields, self.config, num_particles)
+
+    def init_pose(
+        self,
+        key: jax.Array,
+        mean: SequenceABC[float],
+        std: SequenceABC[float] = ROOM_INIT_STD,
+        num_particles: int | None = None,
+    ) -> FilterState:
+        """Gaussian around ``mean`` (x, y, theta) with ``std`` (m, m, rad)."""
+        mean_arr = np.asarray(mean, np.float64)
+        if mean_arr.shape != (3,) or not np.all(np.isfinite(mean_arr)):
+            raise InputError("argument", "init pose", f"expected three finite numbers, got {mean!r}")
+        return init_gaussian(
+            key, jnp.asarray(mean_arr, jnp.float32), jnp.asarray(std, jnp.float32), self.config, num_particles
+        )
+
+    def step(
+        self,
+        key: jax.Array,
+        state: FilterState,
+        odom_delta: np.ndarray,
+        label: np.ndarray,
+        range_: np.ndarray,
+        force_update: bool = False,
+        params: FilterParams | None = None,
+    ) -> tuple[FilterState, StepInfo]:
+        """Online use: feed one frame (odometry step since the previous frame, in its
+        base frame, plus the scan) and get the new state and this frame's info."""
+        label = np.asarray(label)
+        range_ = np.asarray(range_, np.float32)
+        _check_scan_arrays(label, range_, self.bearing.shape[0], "frame")
+        frame = FrameInput(
+            jnp.asarray(odom_delta, jnp.float32),
+            jnp.asarray(label, jnp.int32),
+            jnp.asarray(range_),
+            jnp.asarray(force_update),
+        )
+        return self._step(key, state, frame, self.fields, params if params is not None else self.params)
+
+    def frames(self, odom: np.ndarray, label: np.ndarray, range_: np.ndarray) -> FrameInput:
+        """Stack a sequence's arrays into the scan's input (frame 0 is forced to update)."""
+        num_frames = odom.shape[0]
+        force = np.zeros(num_frames, bool)
+        force[0] = True
+        return FrameInput(
+            jnp.asarray(odometry_deltas(odom)),
+            jnp.asarray(label, jnp.int32),
+            jnp.asarray(range_, jnp.float32),
+            jnp.asarray(force),
+        )
+
+    def run(
+        self, key: jax.Array, state: FilterState, frames: FrameInput, params: FilterParams | None = None
+    ) -> tuple[FilterState, StepInfo]:
+        """Run the compiled scan over ``frames``."""
+        return self._run(key, state, frames, self.fields, params if params is not None else self.params)
+
+    def initial_state(
+        self,
+        key: jax.Array,
+        init: str,
+        init_pose: SequenceABC[float] | None = None,
+        groundtruth: np.ndarray | None = None,
+    ) -> FilterState:
+        """``init="global"`` or ``"room"`` (Gaussian around ``init_pose`` or the first
+        ground-truth pose, with the paper's 2 m / 2 rad spread)."""
+        if init == "global":
+            return self.init_global(key)
+        if init == "room":
+            if init_pose is None:
+                if groundtruth is None:
+                    raise InputError(
+                        "argument", "init", "room-level init needs --init-pose or a groundtruth.tum"
+                    )
+                init_pose = groundtruth[0]
+            return self.init_pose(key, init_pose)
+        raise InputError("argument", "init", f"expected 'global' or 'room', got {init!r}")
+
+    def run_sequence(
+        self,
+        key: jax.Array,
+        sequence: Any,
+        init: str = "global",
+        init_pose: SequenceABC[float] | None = None,
+        params: FilterParams | None = None,
+    ) -> RunResult:
+        """Initialise and run on a whole :class:`~sedar_jax.io.sequence.Sequence`."""
+        k_init, k_run = jax.random.split(key)
+        state = self.initial_state(k_init, init, init_pose, sequence.groundtruth)
+        frames = self.frames(sequence.odom, sequence.label, sequence.range)
+        final, infos = self.run(k_run, state, frames, params)
+        info = {name: np.asarray(value) for name, value in infos._asdict().items()}
+        poses = info.pop("pose").astype(np.float64)
+        cov = info.pop("covariance").astype(np.float64)
+        return RunResult(np.asarray(sequence.stamp, np.float64), poses, cov, info, final)
+
+
+def replace_settings(settings: Settings, **changes: Any) -> Settings:
+    """dataclasses.replace for :class:`Settings` (kept for discoverability)."""
+    return replace(settings, **changes)

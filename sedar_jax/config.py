@@ -1,0 +1,460 @@
+"""Filter settings: defaults, YAML/nav2 parsing, and the split into config and params.
+
+Two kinds of knobs (the blackjax/optax pattern):
+
+* :class:`FilterConfig` -- frozen and hashable: what changes shapes or control flow
+  (sensor mode, particle capacity, ray step budget, resampler). Captured statically by
+  ``build_step(config)``; a new value compiles a new program.
+* :class:`FilterParams` -- a NamedTuple of float32 arrays: everything a sweep may vmap
+  over (noise alphas, ghost factor, mixture weights, sigmas, thresholds). A new value
+  never recompiles.
+
+Key names follow nav2 AMCL where the concept is the same (``alpha1``..``alpha5``,
+``z_hit``, ``laser_likelihood_max_dist``, ...). A nav2 params file
+(``amcl: ros__parameters: {...}``) is accepted as is: the nav2 keys we do not use get
+a warning, unknown keys an error with a did-you-mean.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import yaml
+
+from sedar_jax.errors import InputError
+
+MODES = ("amcl", "range-label", "range-combined", "rays")
+MOTION_MODELS = ("differential", "omni")
+BEAM_AGGREGATIONS = ("product", "amcl-cubes")
+RESAMPLERS = ("systematic", "stratified", "multinomial")
+
+#: nav2 AMCL parameters that exist there but have no meaning here (warned, then ignored).
+NAV2_IGNORED = frozenset(
+    {
+        "base_frame_id",
+        "beam_skip_distance",
+        "beam_skip_error_threshold",
+        "beam_skip_threshold",
+        "do_beamskip",
+        "global_frame_id",
+        "lambda_short",
+        "laser_min_range",
+        "laser_model_type",
+        "odom_frame_id",
+        "save_pose_rate",
+        "tf_broadcast",
+        "transform_tolerance",
+        "z_max",
+        "z_short",
+        "scan_topic",
+        "map_topic",
+        "set_initial_pose",
+        "initial_pose",
+        "always_reset_initial_pose",
+        "first_map_only",
+        "use_sim_time",
+        "bond_heartbeat_period",
+        "introspection_mode",
+        "service_introspection_mode",
+    }
+)
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Every user-settable knob, with nav2 AMCL's defaults where nav2 has the concept.
+
+    Units: metres, radians, seconds. ``sigma_label`` maps class *names* to a sigma (m)
+    that overrides the prior-derived ``sigma_hit / sqrt(P(l))``.
+    """
+
+    # nav2 AMCL names
+    alpha1: float = 0.2
+    alpha2: float = 0.2
+    alpha3: float = 0.2
+    alpha4: float = 0.2
+    alpha5: float = 0.2
+    robot_model_type: str = "differential"
+    z_hit: float = 0.5
+    z_rand: float = 0.5
+    sigma_hit: float = 0.2
+    laser_likelihood_max_dist: float = 2.0
+    laser_max_range: float = -1.0
+    max_beams: int = 60
+    min_particles: int = 500
+    max_particles: int = 2000
+    pf_err: float = 0.05
+    pf_z: float = 0.99
+    recovery_alpha_slow: float = 0.0
+    recovery_alpha_fast: float = 0.0
+    update_min_d: float = 0.25
+    update_min_a: float = 0.2
+    resample_interval: int = 1
+    # SeDAR's own
+    ghost_factor: float = 3.0
+    ghost_along_path: bool = True
+    ghost_path_samples: int = 8
+    w_occ: float = 0.25
+    w_lbl: float = 0.75
+    sigma_label: dict = field(default_factory=dict)
+    beam_aggregation: str = "product"
+    ray_max_steps: int = 64
+    ray_max_range: float = 10.0
+    # ours
+    kld: bool = True
+    resampler: str = "systematic"
+    resample_ess_ratio: float = 0.0
+    odom_jump_d: float = 1.0
+    odom_jump_a: float = 1.0
+    cluster_radius: float = 1.0
+    localised_min_weight: float = 0.8
+    localised_max_std: float = 0.5
+    localised_max_yaw_std: float = 0.35
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(Settings)}
+_POSITIVE = {
+    "sigma_hit",
+    "laser_likelihood_max_dist",
+    "ray_max_range",
+    "pf_err",
+    "cluster_radius",
+    "localised_max_std",
+    "localised_max_yaw_std",
+    "odom_jump_d",
+    "odom_jump_a",
+}
+_NON_NEGATIVE = {
+    "alpha1",
+    "alpha2",
+    "alpha3",
+    "alpha4",
+    "alpha5",
+    "z_hit",
+    "z_rand",
+    "w_occ",
+    "w_lbl",
+    "ghost_factor",
+    "update_min_d",
+    "update_min_a",
+    "pf_z",
+}
+_UNIT_INTERVAL = {"recovery_alpha_slow", "recovery_alpha_fast", "resample_ess_ratio", "localised_min_weight"}
+_POSITIVE_INT = {
+    "max_beams",
+    "min_particles",
+    "max_particles",
+    "resample_interval",
+    "ray_max_steps",
+    "ghost_path_samples",
+}
+_CHOICES = {"robot_model_type": MOTION_MODELS, "beam_aggregation": BEAM_AGGREGATIONS, "resampler": RESAMPLERS}
+
+
+def _normalise_motion_model(value: Any) -> Any:
+    if isinstance(value, str):
+        short = value.split("::")[-1].lower()
+        if short in ("differentialmotionmodel", "diff", "diff-corrected"):
+            return "differential"
+        if short in ("omnimotionmodel", "omni-corrected"):
+            return "omni"
+        return short
+    return value
+
+
+def _check_value(source: str, name: str, value: Any) -> Any:
+    spec = _FIELDS[name]
+    default = spec.default if spec.default is not dataclasses.MISSING else spec.default_factory()
+    if name == "robot_model_type":
+        value = _normalise_motion_model(value)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise InputError(source, name, f"expected true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise InputError(source, name, f"expected an integer, got {value!r}")
+        if name in _POSITIVE_INT and value < 1:
+            raise InputError(source, name, f"must be >= 1, got {value}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(source, name, f"expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise InputError(source, name, f"must be finite, got {value}")
+        if name in _POSITIVE and value <= 0:
+            raise InputError(source, name, f"must be > 0, got {value}")
+        if name in _NON_NEGATIVE and value < 0:
+            raise InputError(source, name, f"must be >= 0, got {value}")
+        if name in _UNIT_INTERVAL and not 0.0 <= value <= 1.0:
+            raise InputError(source, name, f"must be in [0, 1], got {value}")
+        return value
+    if isinstance(default, str):
+        choices = _CHOICES[name]
+        if value not in choices:
+            raise InputError(source, name, f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+    if name == "sigma_label":
+        if not isinstance(value, dict):
+            raise InputError(source, name, f"expected a mapping of class name to sigma, got {value!r}")
+        checked = {}
+        for cname, sigma in value.items():
+            if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not sigma > 0:
+                raise InputError(source, f"sigma_label.{cname}", f"must be a number > 0, got {sigma!r}")
+            checked[str(cname)] = float(sigma)
+        return checked
+    raise AssertionError(f"unhandled setting {name}")
+
+
+def settings_from_mapping(
+    mapping: dict[str, Any], source: str = "config", base: Settings | None = None
+) -> Settings:
+    """Validate ``mapping`` and apply it over ``base`` (defaults if None).
+
+    Raises:
+        InputError: unknown key (with a did-you-mean), wrong type or value out of range.
+    """
+    base = base or Settings()
+    if not isinstance(mapping, dict):
+        raise InputError(source, "", "expected a mapping of setting names to values")
+    if "amcl" in mapping and isinstance(mapping["amcl"], dict):
+        inner = mapping["amcl"]
+        mapping = inner.get("ros__parameters", inner)
+        if not isinstance(mapping, dict):
+            raise InputError(source, "amcl.ros__parameters", "expected a mapping")
+    updates: dict[str, Any] = {}
+    for key, value in mapping.items():
+        key = str(key)
+        if key in NAV2_IGNORED:
+            warnings.warn(
+                f"{source}: {key}: nav2 AMCL parameter not used by sedar-jax, ignored", stacklevel=2
+            )
+            continue
+        if key not in _FIELDS:
+            close = difflib.get_close_matches(key, list(_FIELDS), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise InputError(source, key, f"unknown setting{hint}")
+        updates[key] = _check_value(source, key, value)
+    settings = dataclasses.replace(base, **updates)
+    if settings.min_particles > settings.max_particles:
+        raise InputError(
+            source,
+            "min_particles",
+            f"{settings.min_particles} exceeds max_particles {settings.max_particles}",
+        )
+    return settings
+
+
+def load_settings(path: str | Path, base: Settings | None = None) -> Settings:
+    """Read a YAML config file (ours or a nav2 params file) into :class:`Settings`."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise InputError(path, "", "file not found") from None
+    except yaml.YAMLError:
+        raise InputError(path, "", "malformed YAML") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(path, "", f"cannot read file ({exc.__class__.__name__})") from None
+    if data is None:
+        data = {}
+    return settings_from_mapping(data, str(path), base)
+
+
+def settings_to_dict(settings: Settings) -> dict[str, Any]:
+    """Plain dict of every setting (for the effective-config file)."""
+    return dataclasses.asdict(settings)
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Static (shape / control-flow) configuration captured by ``build_step``.
+
+    Attributes:
+        mode: sensor model, one of :data:`MODES`.
+        capacity: particle slots (the maximum particle count).
+        min_particles: lower bound of the KLD-adaptive count.
+        kld: adapt the active count by KLD sampling; False keeps ``capacity`` active.
+        motion_model: "differential" or "omni".
+        use_ghost_prior: apply the ghost-factor map prior (SeDAR modes; not ``amcl``).
+        ghost_along_path: evaluate the prior along the motion (worst cell), not only at
+            the endpoint as the paper does.
+        ghost_path_samples: points along the motion where the prior is evaluated.
+        beam_aggregation: "product" (sum of logs) or "amcl-cubes" (AMCL's 1 + sum p^3).
+        max_beams: beams used per scan, subsampled as AMCL does.
+        ray_max_steps: sphere-tracing step budget per ray (``rays`` mode).
+        resampler: "systematic", "stratified" or "multinomial".
+        resample_interval: resample every n-th filter update.
+        cluster_radius: metres; radius of the mean-shift disc of the best cluster.
+    """
+
+    mode: str = "rays"
+    capacity: int = 2000
+    min_particles: int = 500
+    kld: bool = True
+    motion_model: str = "differential"
+    use_ghost_prior: bool = True
+    ghost_along_path: bool = True
+    ghost_path_samples: int = 8
+    beam_aggregation: str = "product"
+    max_beams: int = 60
+    ray_max_steps: int = 64
+    resampler: str = "systematic"
+    resample_interval: int = 1
+    cluster_radius: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"unknown sensor mode {self.mode!r}; valid modes: {', '.join(MODES)}")
+        if self.motion_model not in MOTION_MODELS:
+            raise ValueError(f"unknown motion model {self.motion_model!r}; valid: {', '.join(MOTION_MODELS)}")
+        if self.beam_aggregation not in BEAM_AGGREGATIONS:
+            raise ValueError(f"unknown beam aggregation {self.beam_aggregation!r}")
+        if self.resampler not in RESAMPLERS:
+            raise ValueError(f"unknown resampler {self.resampler!r}; valid: {', '.join(RESAMPLERS)}")
+        if not 1 <= self.min_particles <= self.capacity:
+            raise ValueError(
+                f"need 1 <= min_particles <= capacity, got {self.min_particles}, {self.capacity}"
+            )
+
+
+class FilterParams(NamedTuple):
+    """Traced parameters (float32 arrays); vmap over any leaf for a sweep.
+
+    Attributes:
+        alphas: f32[5] odometry noise alpha1..alpha5.
+        z_hit, z_rand: f32[] likelihood mixture weights (AMCL).
+        sigma_hit: f32[] m, range likelihood sigma.
+        sigma_label: f32[L] m per class slot; NaN = derive sigma_hit / sqrt(P(l)).
+        max_dist: f32[] m, cap of every distance field (laser_likelihood_max_dist).
+        range_max: f32[] m, ranges at or above it carry no term.
+        ray_max_range: f32[] m, rays longer than this score as a miss.
+        w_occ, w_lbl: f32[] range/label mixture weights of ``range-combined``.
+        ghost_factor: f32[] 1/m, eps_g of the ghost-factor prior.
+        update_min_d, update_min_a: f32[] m / rad, motion needed for a filter update.
+        pf_err, pf_z: f32[] KLD sampling error bound and normal quantile (AMCL).
+        alpha_slow, alpha_fast: f32[] augmented-MCL averaging rates (0 = off).
+        resample_ess_ratio: f32[] also resample when ESS < ratio * active count.
+        odom_jump_d, odom_jump_a: f32[] m / rad, a per-frame odometry step larger than
+            this is a glitch: the step is dropped, not applied.
+        sensor_offset: f32[3] x, y, theta of the sensor in the base frame.
+        localised_min_weight, localised_max_std, localised_max_yaw_std: f32[] the
+            "localised" flag's thresholds on the best cluster (weight, m, rad).
+    """
+
+    alphas: Any
+    z_hit: Any
+    z_rand: Any
+    sigma_hit: Any
+    sigma_label: Any
+    max_dist: Any
+    range_max: Any
+    ray_max_range: Any
+    w_occ: Any
+    w_lbl: Any
+    ghost_factor: Any
+    update_min_d: Any
+    update_min_a: Any
+    pf_err: Any
+    pf_z: Any
+    alpha_slow: Any
+    alpha_fast: Any
+    resample_ess_ratio: Any
+    odom_jump_d: Any
+    odom_jump_a: Any
+    sensor_offset: Any
+    localised_min_weight: Any
+    localised_max_std: Any
+    localised_max_yaw_std: Any
+
+
+def make_config(settings: Settings, mode: str, fixed_particles: bool = False) -> FilterConfig:
+    """The static half of ``settings`` for sensor ``mode``.
+
+    ``fixed_particles`` turns KLD off and keeps ``max_particles`` active.
+    """
+    if mode not in MODES:
+        raise InputError("argument", "mode", f"unknown mode {mode!r}; valid modes: {', '.join(MODES)}")
+    kld = settings.kld and not fixed_particles
+    return FilterConfig(
+        mode=mode,
+        capacity=settings.max_particles,
+        min_particles=settings.min_particles if kld else settings.max_particles,
+        kld=kld,
+        motion_model=settings.robot_model_type,
+        use_ghost_prior=mode != "amcl",
+        ghost_along_path=settings.ghost_along_path,
+        ghost_path_samples=settings.ghost_path_samples,
+        beam_aggregation=settings.beam_aggregation,
+        max_beams=settings.max_beams,
+        ray_max_steps=settings.ray_max_steps,
+        resampler=settings.resampler,
+        resample_interval=settings.resample_interval,
+        cluster_radius=settings.cluster_radius,
+    )
+
+
+def make_params(
+    settings: Settings,
+    class_names: tuple[str, ...],
+    range_max: float,
+    sensor_offset: np.ndarray | None = None,
+) -> FilterParams:
+    """The traced half of ``settings``, as float32 numpy arrays.
+
+    Args:
+        settings: validated settings.
+        class_names: the map's class names in slot order (``FieldsReport.class_names``).
+        range_max: the sequence's sensor range limit (m); ``laser_max_range`` > 0
+            overrides it, as in nav2.
+        sensor_offset: x, y, theta of the sensor in the base frame (default zeros).
+    """
+    unknown = sorted(set(settings.sigma_label) - set(class_names))
+    if unknown:
+        raise InputError(
+            "config", "sigma_label", f"classes {unknown} are not in the map (has {list(class_names)})"
+        )
+    sigma_label = np.array(
+        [settings.sigma_label.get(name, np.nan) for name in class_names] or [np.nan], np.float32
+    )
+    effective_range_max = settings.laser_max_range if settings.laser_max_range > 0 else range_max
+    f32 = np.float32
+    return FilterParams(
+        alphas=np.array(
+            [settings.alpha1, settings.alpha2, settings.alpha3, settings.alpha4, settings.alpha5], f32
+        ),
+        z_hit=f32(settings.z_hit),
+        z_rand=f32(settings.z_rand),
+        sigma_hit=f32(settings.sigma_hit),
+        sigma_label=sigma_label,
+        max_dist=f32(settings.laser_likelihood_max_dist),
+        range_max=f32(effective_range_max),
+        ray_max_range=f32(settings.ray_max_range),
+        w_occ=f32(settings.w_occ),
+        w_lbl=f32(settings.w_lbl),
+        ghost_factor=f32(settings.ghost_factor),
+        update_min_d=f32(settings.update_min_d),
+        update_min_a=f32(settings.update_min_a),
+        pf_err=f32(settings.pf_err),
+        pf_z=f32(settings.pf_z),
+        alpha_slow=f32(settings.recovery_alpha_slow),
+        alpha_fast=f32(settings.recovery_alpha_fast),
+        resample_ess_ratio=f32(settings.resample_ess_ratio),
+        odom_jump_d=f32(settings.odom_jump_d),
+        odom_jump_a=f32(settings.odom_jump_a),
+        sensor_offset=np.zeros(3, f32) if sensor_offset is None else np.asarray(sensor_offset, f32),
+        localised_min_weight=f32(settings.localised_min_weight),
+        localised_max_std=f32(settings.localised_max_std),
+        localised_max_yaw_std=f32(settings.localised_max_yaw_std),
+    )

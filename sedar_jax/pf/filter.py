@@ -1,0 +1,367 @@
+"""The SeDAR particle filter: initialisation, one jitted step, a whole sequence as a scan.
+
+One filter update (Probabilistic Robotics' MCL, Table 8.2, with AMCL's refinements):
+
+1. accumulate odometry; update only after ``update_min_d`` / ``update_min_a`` of motion
+   (or when forced, e.g. on frame 0), as AMCL does;
+2. sample the motion model per particle, apply the ghost-factor prior along the motion;
+3. weight by the sensor model (log space), normalise (uniform fallback, never NaN);
+4. augmented MCL: track short/long-term average likelihoods (alpha_fast/alpha_slow);
+5. estimate = heaviest cluster of the weighted cloud;
+6. resample (every ``resample_interval`` updates or when ESS is low), injecting random
+   free-space poses with probability max(0, 1 - w_fast / w_slow), and adapt the active
+   particle count by KLD sampling within a fixed capacity.
+
+State and info are NamedTuples of arrays; the PRNG key is an explicit argument of every
+random function; ``build_step(config)`` captures only static configuration, so changing
+a :class:`FilterParams` value never recompiles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from sedar_jax.config import FilterConfig, FilterParams
+from sedar_jax.fields import MapFields
+from sedar_jax.pf import kld
+from sedar_jax.pf.estimate import best_cluster
+from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
+from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path
+from sedar_jax.pf.resample import RESAMPLERS, effective_sample_size, normalise_log_weights
+from sedar_jax.pf.sensors import Scan, count_terms, log_likelihood
+
+
+class FilterState(NamedTuple):
+    """Carry of the filter (fixed shapes; N = capacity).
+
+    Attributes:
+        pose: f32[N, 3] particles, map frame.
+        log_weight: f32[N] normalised log weights, -inf on inactive slots.
+        num_active: i32[] live slots are ``arange(N) < num_active``.
+        log_w_slow, log_w_fast: f32[] augmented-MCL running averages (log), NaN = unset.
+        odom_since_update: f32[3] motion since the last update, in that update's base frame.
+        updates_since_resample: i32[].
+        num_updates: i32[] filter updates so far.
+        estimate: f32[3] best-cluster pose at the last update.
+        covariance: f32[3, 3] its covariance.
+        cluster_weight: f32[] its weight share.
+    """
+
+    pose: Array
+    log_weight: Array
+    num_active: Array
+    log_w_slow: Array
+    log_w_fast: Array
+    odom_since_update: Array
+    updates_since_resample: Array
+    num_updates: Array
+    estimate: Array
+    covariance: Array
+    cluster_weight: Array
+
+
+class FrameInput(NamedTuple):
+    """One frame of input (stack along a leading T axis for :func:`build_run`).
+
+    Attributes:
+        odom_delta: f32[3] motion since the previous frame in its base frame
+            (computed on the host in float64).
+        label: i32[K] class id per column.
+        range: f32[K] metres, NaN = none.
+        force_update: bool[] run the sensor update whatever the motion (frame 0).
+    """
+
+    odom_delta: Array
+    label: Array
+    range: Array
+    force_update: Array
+
+
+class StepInfo(NamedTuple):
+    """Per-frame diagnostics (the scan stacks them over T).
+
+    Attributes:
+        pose: f32[3] the estimate for this frame: last update's best cluster moved by
+            the odometry since.
+        covariance: f32[3, 3] of that cluster.
+        cluster_weight: f32[] its weight share.
+        updated: bool[] the filter update ran on this frame.
+        resampled: bool[].
+        num_active: i32[] live particles after the frame.
+        ess: f32[] effective sample size before resampling (on updates; else carried).
+        localised: bool[] confident estimate (needs no ground truth).
+        fallback: bool[] every likelihood was zero / -inf: weights fell back to uniform.
+        odom_jump: bool[] the frame's odometry step was a glitch and was dropped.
+        no_terms: bool[] an update ran with no beam carrying a term (odometry only).
+        inject_prob: f32[] augmented-MCL injection probability used in resampling.
+        log_mean_likelihood: f32[] log of the weighted mean likelihood (model evidence).
+    """
+
+    pose: Array
+    covariance: Array
+    cluster_weight: Array
+    updated: Array
+    resampled: Array
+    num_active: Array
+    ess: Array
+    localised: Array
+    fallback: Array
+    odom_jump: Array
+    no_terms: Array
+    inject_prob: Array
+    log_mean_likelihood: Array
+
+
+def _active_mask(capacity: int, num_active: Array) -> Array:
+    return jnp.arange(capacity) < num_active
+
+
+def _new_state(pose: Array, num_active: Array, config: FilterConfig) -> FilterState:
+    active = _active_mask(config.capacity, num_active)
+    log_w, _ = normalise_log_weights(jnp.zeros(config.capacity), active)
+    est = best_cluster(pose, log_w, config.cluster_radius)
+    nan = jnp.float32(jnp.nan)
+    return FilterState(
+        pose=pose,
+        log_weight=log_w,
+        num_active=jnp.asarray(num_active, jnp.int32),
+        log_w_slow=nan,
+        log_w_fast=nan,
+        odom_since_update=jnp.zeros(3, jnp.float32),
+        updates_since_resample=jnp.int32(0),
+        num_updates=jnp.int32(0),
+        estimate=est.pose,
+        covariance=est.covariance,
+        cluster_weight=est.weight,
+    )
+
+
+def sample_free_poses(key: Array, fields: MapFields, num: int) -> Array:
+    """f32[num, 3] poses uniform over ``fields.free_cells`` (uniform in each cell, any heading)."""
+    k_cell, k_jitter, k_theta = jax.random.split(key, 3)
+    idx = jax.random.randint(k_cell, (num,), 0, fields.free_cells.shape[0])
+    cells = fields.free_cells[idx]
+    cx, cy = cell_centre_to_world(fields, cells[:, 0], cells[:, 1])
+    jitter = (jax.random.uniform(k_jitter, (num, 2)) - 0.5) * fields.resolution
+    c, s = jnp.cos(fields.origin[2]), jnp.sin(fields.origin[2])
+    x = cx + c * jitter[:, 0] - s * jitter[:, 1]
+    y = cy + s * jitter[:, 0] + c * jitter[:, 1]
+    theta = jax.random.uniform(k_theta, (num,), minval=-jnp.pi, maxval=jnp.pi)
+    return jnp.stack([x, y, theta], axis=1).astype(jnp.float32)
+
+
+def init_global(
+    key: Array, fields: MapFields, config: FilterConfig, num_particles: int | None = None
+) -> FilterState:
+    """Particles uniform over the building's free space (``num_particles`` of them active,
+    default the whole capacity)."""
+    num = config.capacity if num_particles is None else num_particles
+    return _new_state(sample_free_poses(key, fields, config.capacity), jnp.int32(num), config)
+
+
+def init_gaussian(
+    key: Array, mean: Array, std: Array, config: FilterConfig, num_particles: int | None = None
+) -> FilterState:
+    """Particles ~ N(mean, diag(std^2)) (theta wrapped); the paper's room-level start
+    uses std (2 m, 2 m, 2 rad)."""
+    num = config.capacity if num_particles is None else num_particles
+    noise = jax.random.normal(key, (config.capacity, 3)) * jnp.asarray(std, jnp.float32)
+    pose = jnp.asarray(mean, jnp.float32) + noise
+    pose = pose.at[:, 2].set(wrap_angle(pose[:, 2]))
+    return _new_state(pose, jnp.int32(num), config)
+
+
+def _gated(acc: Array, params: FilterParams) -> Array:
+    # nav2 checks each component of the accumulated odometry separately.
+    return (
+        (jnp.abs(acc[0]) > params.update_min_d)
+        | (jnp.abs(acc[1]) > params.update_min_d)
+        | (jnp.abs(wrap_angle(acc[2])) > params.update_min_a)
+    )
+
+
+def build_step(config: FilterConfig, bearing: Array) -> Callable:
+    """Make ``step(key, state, frame, fields, params) -> (state, info)`` for ``config``.
+
+    Args:
+        config: static configuration.
+        bearing: f32[K] column bearings of the sequence (rad, sensor frame). Static in
+            shape; the subsampled beam indices are fixed here (AMCL's max_beams).
+    """
+    import numpy as np
+
+    from sedar_jax.pf.sensors import beam_indices
+
+    num_columns = int(np.asarray(bearing).shape[0])
+    indices = beam_indices(num_columns, config.max_beams)
+    bearing = jnp.asarray(bearing, jnp.float32)
+    sample_motion = MOTION_MODELS[config.motion_model]
+    resampler = RESAMPLERS[config.resampler]
+    capacity = config.capacity
+
+    def motion_and_prior(
+        key: Array, state: FilterState, delta: Array, fields: MapFields, params: FilterParams
+    ) -> tuple[Array, Array]:
+        keys = jax.random.split(key, capacity)
+        moved = jax.vmap(sample_motion, in_axes=(0, 0, None, None))(keys, state.pose, delta, params.alphas)
+        if not config.use_ghost_prior:
+            return moved, jnp.zeros(capacity)
+        if config.ghost_along_path:
+            prior = jax.vmap(log_ghost_prior_path, in_axes=(None, 0, 0, None, None))(
+                fields, state.pose, moved, params.ghost_factor, config.ghost_path_samples
+            )
+        else:
+            prior = jax.vmap(log_ghost_prior_at, in_axes=(None, 0, 0, None))(
+                fields, moved[:, 0], moved[:, 1], params.ghost_factor
+            )
+        return moved, prior
+
+    def resample(
+        key: Array, pose: Array, log_w: Array, inject_prob: Array, fields: MapFields, params: FilterParams
+    ) -> tuple[Array, Array, Array]:
+        k_pick, k_inject, k_free, k_perm = jax.random.split(key, 4)
+        picked = pose[resampler(k_pick, log_w, capacity)]
+        inject = jax.random.uniform(k_inject, (capacity,)) < inject_prob
+        picked = jnp.where(inject[:, None], sample_free_poses(k_free, fields, capacity), picked)
+        if config.kld:
+            picked = picked[jax.random.permutation(k_perm, capacity)]
+            num_active = kld.adaptive_count(picked, params.pf_err, params.pf_z, config.min_particles)
+        else:
+            num_active = jnp.int32(capacity)
+        active = _active_mask(capacity, num_active)
+        new_log_w = jnp.where(active, -jnp.log(num_active.astype(jnp.float32)), -jnp.inf)
+        return picked, new_log_w, num_active
+
+    def update(
+        key: Array, state: FilterState, acc: Array, scan: Scan, fields: MapFields, params: FilterParams
+    ) -> tuple[FilterState, tuple]:
+        k_motion, k_resample = jax.random.split(key)
+        active = _active_mask(capacity, state.num_active)
+        moved, log_prior = motion_and_prior(k_motion, state, acc, fields, params)
+        log_lik = jax.vmap(log_likelihood, in_axes=(None, None, 0, None, None))(
+            fields, params, moved, scan, config
+        )
+        log_lik = jnp.where(jnp.isnan(log_lik), -jnp.inf, log_lik)
+        log_w_unnorm = state.log_weight + log_prior + log_lik
+        log_w, fell_back = normalise_log_weights(log_w_unnorm, active)
+
+        # Augmented MCL (Probabilistic Robotics Table 8.3), in log space.
+        log_w_avg = jax.nn.logsumexp(jnp.where(active, log_w_unnorm, -jnp.inf))
+        first = jnp.isnan(state.log_w_slow)
+
+        def running(log_old: Array, alpha: Array) -> Array:
+            mixed = jnp.logaddexp(jnp.log1p(-alpha) + log_old, jnp.log(alpha) + log_w_avg)
+            mixed = jnp.where(alpha > 0, mixed, log_old)
+            return jnp.where(first | ~jnp.isfinite(log_old), log_w_avg, mixed)
+
+        log_w_slow = running(state.log_w_slow, params.alpha_slow)
+        log_w_fast = running(state.log_w_fast, params.alpha_fast)
+        ratio = jnp.exp(jnp.clip(log_w_fast - log_w_slow, -80.0, 80.0))
+        both_finite = jnp.isfinite(log_w_slow) & jnp.isfinite(log_w_fast)
+        inject_prob = jnp.where(both_finite, jnp.maximum(0.0, 1.0 - ratio), 0.0)
+
+        est = best_cluster(moved, log_w, config.cluster_radius)
+        ess = effective_sample_size(log_w)
+        due = ((state.updates_since_resample + 1) % config.resample_interval) == 0
+        low_ess = ess < params.resample_ess_ratio * state.num_active.astype(jnp.float32)
+        do_resample = due | low_ess
+        new_pose, new_log_w, new_active = jax.lax.cond(
+            do_resample,
+            lambda: resample(k_resample, moved, log_w, inject_prob, fields, params),
+            lambda: (moved, log_w, state.num_active),
+        )
+        new_state = FilterState(
+            pose=new_pose,
+            log_weight=new_log_w,
+            num_active=new_active,
+            log_w_slow=log_w_slow,
+            log_w_fast=log_w_fast,
+            odom_since_update=jnp.zeros(3, jnp.float32),
+            updates_since_resample=jnp.where(do_resample, 0, state.updates_since_resample + 1),
+            num_updates=state.num_updates + 1,
+            estimate=est.pose,
+            covariance=est.covariance,
+            cluster_weight=est.weight,
+        )
+        extra = (do_resample, ess, fell_back, inject_prob, log_w_avg)
+        return new_state, extra
+
+    def skip(
+        key: Array, state: FilterState, acc: Array, scan: Scan, fields: MapFields, params: FilterParams
+    ) -> tuple[FilterState, tuple]:
+        ess = effective_sample_size(state.log_weight)
+        extra = (jnp.zeros((), bool), ess, jnp.zeros((), bool), jnp.float32(0.0), jnp.float32(jnp.nan))
+        return state._replace(odom_since_update=acc), extra
+
+    def step(
+        key: Array, state: FilterState, frame: FrameInput, fields: MapFields, params: FilterParams
+    ) -> tuple[FilterState, StepInfo]:
+        delta = jnp.where(jnp.isfinite(frame.odom_delta), frame.odom_delta, 0.0).astype(jnp.float32)
+        jump = (
+            (jnp.hypot(delta[0], delta[1]) > params.odom_jump_d)
+            | (jnp.abs(delta[2]) > params.odom_jump_a)
+            | ~jnp.all(jnp.isfinite(frame.odom_delta))
+        )
+        delta = jnp.where(jump, jnp.zeros(3), delta)
+        acc = compose(state.odom_since_update, delta)
+        scan = Scan(
+            cos_bearing=jnp.cos(bearing[indices]),
+            sin_bearing=jnp.sin(bearing[indices]),
+            label=frame.label[indices].astype(jnp.int32),
+            range=frame.range[indices].astype(jnp.float32),
+        )
+        do_update = frame.force_update | _gated(acc, params)
+        new_state, (resampled, ess, fell_back, inject_prob, log_avg) = jax.lax.cond(
+            do_update, update, skip, key, state, acc, scan, fields, params
+        )
+        cov = new_state.covariance
+        localised = (
+            (new_state.cluster_weight >= params.localised_min_weight)
+            & (jnp.sqrt(jnp.maximum(jnp.linalg.eigvalsh(cov[:2, :2])[-1], 0.0)) <= params.localised_max_std)
+            & (jnp.sqrt(jnp.maximum(cov[2, 2], 0.0)) <= params.localised_max_yaw_std)
+        )
+        mode = config.mode
+        no_terms = do_update & (count_terms(fields, params, scan, mode) == 0)
+        info = StepInfo(
+            pose=compose(new_state.estimate, new_state.odom_since_update),
+            covariance=cov,
+            cluster_weight=new_state.cluster_weight,
+            updated=do_update,
+            resampled=resampled,
+            num_active=new_state.num_active,
+            ess=ess,
+            localised=localised,
+            fallback=fell_back,
+            odom_jump=jump,
+            no_terms=no_terms,
+            inject_prob=inject_prob,
+            log_mean_likelihood=log_avg,
+        )
+        return new_state, info
+
+    return step
+
+
+def build_run(config: FilterConfig, bearing: Array) -> Callable:
+    """Make ``run(key, state, frames, fields, params) -> (final_state, infos)``: the whole
+    sequence as one ``lax.scan`` (infos stacked over T; no T x N clouds are kept)."""
+    step = build_step(config, bearing)
+
+    def run(
+        key: Array, state: FilterState, frames: FrameInput, fields: MapFields, params: FilterParams
+    ) -> tuple[FilterState, StepInfo]:
+        num_frames = frames.odom_delta.shape[0]
+        keys = jax.random.split(key, num_frames)
+
+        def body(carry: FilterState, xs: tuple[Array, FrameInput]) -> tuple[FilterState, StepInfo]:
+            k, frame = xs
+            return step(k, carry, frame, fields, params)
+
+        return jax.lax.scan(body, state, (keys, frames))
+
+    return run

@@ -1,0 +1,62 @@
+"""KLD-adaptive particle counts (Fox 2003), kept jit-friendly with a fixed capacity.
+
+AMCL draws particles one at a time and stops once the count exceeds the KLD bound for
+the number k of occupied histogram bins (0.5 m x 0.5 m x 10 deg). Here the whole
+capacity is drawn at once, in a random order; for every prefix length n the number of
+distinct bins among the first n particles is counted (sort + first-occurrence mask),
+and the active count is the first n that exceeds the bound ``kld_bound(k(n))``, clamped
+to [min_particles, capacity]. The random order makes every prefix an unbiased subsample.
+
+Two AMCL quirks, deliberately: ``pf_z`` is used directly as the normal quantile (nav2's
+default 0.99 in that role); and one fix: when all particles share one bin (k <= 1)
+AMCL returns the *maximum* count (navigation#1159); a single bin means the filter is
+sure, so here it returns the minimum.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax import Array
+
+BIN_XY_M = 0.5
+BIN_THETA_RAD = jnp.deg2rad(10.0)
+
+
+def kld_bound(num_bins: Array, pf_err: Array, pf_z: Array) -> Array:
+    """f32 particles needed for ``num_bins`` occupied bins (Wilson-Hilferty form)."""
+    k = jnp.maximum(num_bins.astype(jnp.float32) - 1.0, 1.0)
+    b = 2.0 / (9.0 * k)
+    x = 1.0 - b + jnp.sqrt(b) * pf_z
+    return jnp.ceil(k / (2.0 * pf_err) * x * x * x)
+
+
+def bin_keys(poses: Array) -> tuple[Array, Array, Array]:
+    """Integer histogram bin (ix, iy, itheta) of each pose f32[N, 3]."""
+    ix = jnp.floor(poses[:, 0] / BIN_XY_M).astype(jnp.int32)
+    iy = jnp.floor(poses[:, 1] / BIN_XY_M).astype(jnp.int32)
+    it = jnp.floor(poses[:, 2] / BIN_THETA_RAD).astype(jnp.int32)
+    return ix, iy, it
+
+
+def distinct_bins_prefix(poses: Array) -> Array:
+    """i32[N]: number of distinct bins among the first n+1 poses, for every n."""
+    n = poses.shape[0]
+    ix, iy, it = bin_keys(poses)
+    order = jnp.lexsort((jnp.arange(n), it, iy, ix))
+    sx, sy, st = ix[order], iy[order], it[order]
+    new_bin = jnp.concatenate(
+        [jnp.ones(1, bool), (sx[1:] != sx[:-1]) | (sy[1:] != sy[:-1]) | (st[1:] != st[:-1])]
+    )
+    first_occurrence = jnp.zeros(n, bool).at[order].set(new_bin)
+    return jnp.cumsum(first_occurrence.astype(jnp.int32))
+
+
+def adaptive_count(poses: Array, pf_err: Array, pf_z: Array, min_particles: int) -> Array:
+    """i32[] active count for ``poses`` f32[N, 3] drawn in random order."""
+    capacity = poses.shape[0]
+    k = distinct_bins_prefix(poses)
+    n = jnp.arange(1, capacity + 1)
+    bound = jnp.where(k <= 1, jnp.float32(min_particles), kld_bound(k, pf_err, pf_z))
+    enough = n.astype(jnp.float32) > bound
+    first = jnp.where(jnp.any(enough), jnp.argmax(enough) + 1, capacity)
+    return jnp.clip(first, min_particles, capacity).astype(jnp.int32)

@@ -1,0 +1,123 @@
+"""Odometry motion models (AMCL) and SeDAR's ghost-factor map prior.
+
+Motion: Probabilistic Robotics' ``sample_motion_model_odometry`` (Table 5.6) as nav2's
+``DifferentialMotionModel`` implements it (rotations folded so driving backwards is
+symmetric), and nav2's ``OmniMotionModel`` with alpha5 for strafing. The odometry
+``delta`` is the robot's motion since the last filter update *in the base frame at
+that update* (computed on the host in float64, see :func:`sedar_jax.api.odometry_deltas`).
+
+Ghost prior (SeDAR Sec. III-C): particles may cross occupied space, paying
+``log p = -eps_g * d_door`` on an occupied cell, where ``d_door`` is the distance (m)
+to the nearest door; ``log p = 0`` on passable cells (free or door). The paper writes
+the prior as ``exp(-eps_g * d)`` times the occupancy prior; taken literally that is 0
+in every occupied cell, which contradicts its own text (eps_g = 7 gives "a 95 %
+reduction at 0.43 m", eps_g = 3 at 1.0 m). The reading here is the only one consistent
+with those numbers: eps_g = 0 means no penalty and eps_g -> inf approaches the binary
+occupancy prior.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from sedar_jax.fields import FAR_M, MapFields
+from sedar_jax.pf.geometry import lookup, world_to_cell, wrap_angle
+
+
+def _fold_rotation(rot: Array) -> Array:
+    """nav2's rotation noise magnitude: min(|rot|, |rot - pi|), so reversing is symmetric."""
+    return jnp.minimum(jnp.abs(wrap_angle(rot)), jnp.abs(wrap_angle(rot - jnp.pi)))
+
+
+def sample_differential(key: Array, pose: Array, delta: Array, alphas: Array) -> Array:
+    """One sample of the differential-drive odometry model.
+
+    Args:
+        key: PRNG key.
+        pose: f32[3] particle pose before the motion (map frame).
+        delta: f32[3] motion (dx, dy, dtheta) in the base frame at the previous update.
+        alphas: f32[5] alpha1..alpha5 (alpha5 unused here).
+
+    Returns:
+        f32[3] the moved particle.
+    """
+    trans = jnp.hypot(delta[0], delta[1])
+    # nav2: below 1 cm of translation the heading change is all rot2 (avoids atan2 noise).
+    rot1 = jnp.where(trans < 0.01, 0.0, jnp.arctan2(delta[1], delta[0]))
+    rot2 = wrap_angle(delta[2] - rot1)
+    rot1_noise, rot2_noise = _fold_rotation(rot1), _fold_rotation(rot2)
+    a1, a2, a3, a4 = alphas[0], alphas[1], alphas[2], alphas[3]
+    std_rot1 = jnp.sqrt(a1 * rot1_noise**2 + a2 * trans**2)
+    std_trans = jnp.sqrt(a3 * trans**2 + a4 * rot1_noise**2 + a4 * rot2_noise**2)
+    std_rot2 = jnp.sqrt(a1 * rot2_noise**2 + a2 * trans**2)
+    n = jax.random.normal(key, (3,))
+    rot1_hat = wrap_angle(rot1 - std_rot1 * n[0])
+    trans_hat = trans - std_trans * n[1]
+    rot2_hat = wrap_angle(rot2 - std_rot2 * n[2])
+    heading = pose[2] + rot1_hat
+    return jnp.stack(
+        [
+            pose[0] + trans_hat * jnp.cos(heading),
+            pose[1] + trans_hat * jnp.sin(heading),
+            wrap_angle(pose[2] + rot1_hat + rot2_hat),
+        ]
+    )
+
+
+def sample_omni(key: Array, pose: Array, delta: Array, alphas: Array) -> Array:
+    """One sample of nav2's omnidirectional odometry model (alpha5: strafe noise).
+
+    Args and returns as :func:`sample_differential`.
+    """
+    trans = jnp.hypot(delta[0], delta[1])
+    rot = delta[2]
+    a1, a2, a3, a4, a5 = alphas[0], alphas[1], alphas[2], alphas[3], alphas[4]
+    std_trans = jnp.sqrt(a3 * trans**2 + a1 * rot**2)
+    std_rot = jnp.sqrt(a4 * rot**2 + a2 * trans**2)
+    std_strafe = jnp.sqrt(a1 * rot**2 + a5 * trans**2)
+    n = jax.random.normal(key, (3,))
+    bearing = jnp.arctan2(delta[1], delta[0]) + pose[2]
+    trans_hat = trans + std_trans * n[0]
+    rot_hat = rot + std_rot * n[1]
+    strafe_hat = std_strafe * n[2]
+    cb, sb = jnp.cos(bearing), jnp.sin(bearing)
+    return jnp.stack(
+        [
+            pose[0] + trans_hat * cb + strafe_hat * sb,
+            pose[1] + trans_hat * sb - strafe_hat * cb,
+            wrap_angle(pose[2] + rot_hat),
+        ]
+    )
+
+
+MOTION_MODELS = {"differential": sample_differential, "omni": sample_omni}
+
+
+def log_ghost_prior_at(fields: MapFields, x: Array, y: Array, ghost_factor: Array) -> Array:
+    """Log ghost prior of a position: 0 on passable cells, -eps_g * d_door elsewhere.
+
+    Off the map counts as occupied and as far from any door as the map allows; with
+    ``ghost_factor = 0`` the result is exactly 0 everywhere (no 0 * inf: d_door is
+    finite even on maps without doors).
+    """
+    row, col, inside = world_to_cell(fields, x, y)
+    passable = lookup(fields.passable, row, col, inside, False)
+    d_door = lookup(fields.door_dist, row, col, inside, FAR_M)
+    return jnp.where(passable, 0.0, -ghost_factor * d_door)
+
+
+def log_ghost_prior_path(
+    fields: MapFields, start: Array, end: Array, ghost_factor: Array, num_samples: int
+) -> Array:
+    """Worst (lowest) log ghost prior along the straight motion ``start`` -> ``end``.
+
+    Evaluating only the endpoint (the paper) lets a gated 0.25 m step jump a 0.15 m
+    wall for free; sampling the segment catches it. ``num_samples`` points include both
+    ends; their spacing should not exceed a cell for a typical update step.
+    """
+    t = jnp.linspace(0.0, 1.0, num_samples)
+    xs = start[0] + t * (end[0] - start[0])
+    ys = start[1] + t * (end[1] - start[1])
+    return jnp.min(jax.vmap(log_ghost_prior_at, in_axes=(None, 0, 0, None))(fields, xs, ys, ghost_factor))

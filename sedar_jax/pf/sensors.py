@@ -1,0 +1,216 @@
+"""SeDAR sensor models, each written for one particle, all in log space.
+
+A scan is K columns, each (bearing, label, range): label 0 carries no label term and a
+NaN range (or one at/over ``range_max``) carries no range term. Per-beam likelihoods
+are AMCL's likelihood-field mixture ``z_hit * exp(-d^2 / (2 sigma^2)) + z_rand / range_max``
+with d the (capped) distance-field value at the beam's end:
+
+* ``amcl`` -- d from the occupancy field at the range endpoint (the baseline).
+* ``range-label`` -- d from the *observed label's* field at the range endpoint, with the
+  label's prior-derived sigma (paper: w_occ = 0, w_lbl = 1). A column without a range
+  or without a label carries no term.
+* ``range-combined`` -- per beam ``w_occ * p_range + w_lbl * p_label`` (paper 0.25 / 0.75);
+  a ranged column with no label keeps its range term.
+* ``rays`` -- range-less semantic raycasting: march to the first stopping cell and
+  score the observed label's field there. A ray that leaves the map, runs out of steps
+  or passes ``ray_max_range`` scores the capped (worst) distance, never "no term":
+  otherwise particles looking out of the building would be rewarded.
+
+Beams combine as a product (sum of logs) by default; ``amcl-cubes`` copies AMCL's ad-hoc
+``1 + sum(p^3)`` on purpose, for like-for-like comparisons with the peer.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from sedar_jax.config import FilterConfig, FilterParams
+from sedar_jax.fields import MapFields
+from sedar_jax.pf.geometry import compose, lookup, world_to_cell, world_to_map_frame
+from sedar_jax.pf.raycast import cast_ray
+
+
+class Scan(NamedTuple):
+    """One frame's SeDAR scan, already subsampled to the beams in use.
+
+    Attributes:
+        cos_bearing, sin_bearing: f32[K] of the column bearings (sensor frame).
+        label: i32[K] class ids (0 = none).
+        range: f32[K] metres, NaN = no range.
+    """
+
+    cos_bearing: Array
+    sin_bearing: Array
+    label: Array
+    range: Array
+
+
+def beam_indices(num_columns: int, max_beams: int) -> np.ndarray:
+    """AMCL's beam subsampling: ``max_beams`` columns at step (K - 1) / (max_beams - 1)."""
+    if max_beams >= num_columns:
+        return np.arange(num_columns)
+    if max_beams == 1:
+        return np.zeros(1, np.int64)
+    step = (num_columns - 1) / (max_beams - 1)
+    return np.round(np.arange(max_beams) * step).astype(np.int64)
+
+
+def make_scan(bearing: Array, label: Array, range_: Array, indices: np.ndarray) -> Scan:
+    """Subsample a frame's columns and precompute the bearings' cos/sin."""
+    b = bearing[indices]
+    return Scan(jnp.cos(b), jnp.sin(b), label[indices].astype(jnp.int32), range_[indices])
+
+
+def _gauss(distance: Array, sigma: Array) -> Array:
+    return jnp.exp(-(distance * distance) / (2.0 * sigma * sigma))
+
+
+def label_sigmas(fields: MapFields, params: FilterParams) -> Array:
+    """f32[L] sigma per class slot: the override, else sigma_hit / sqrt(P(l))."""
+    derived = params.sigma_hit / jnp.sqrt(jnp.maximum(fields.label_prior, 1e-12))
+    return jnp.where(jnp.isnan(params.sigma_label), derived, params.sigma_label)
+
+
+def _beam_directions(sensor_pose: Array, scan: Scan) -> tuple[Array, Array]:
+    """World-frame unit directions f32[K] of each beam (angle-sum identity: the bearing
+    trig is precomputed once per scan, only the heading's is per particle)."""
+    c, s = jnp.cos(sensor_pose[2]), jnp.sin(sensor_pose[2])
+    return c * scan.cos_bearing - s * scan.sin_bearing, s * scan.cos_bearing + c * scan.sin_bearing
+
+
+def _label_slots(fields: MapFields, scan: Scan) -> tuple[Array, Array]:
+    """Slot per beam and whether the beam carries a label term."""
+    slot = fields.slot_of_id[jnp.clip(scan.label, 0, 255)]
+    has_label = (slot >= 0) & fields.label_present[jnp.maximum(slot, 0)]
+    return jnp.maximum(slot, 0), has_label
+
+
+def _range_endpoints(sensor_pose: Array, scan: Scan, params: FilterParams) -> tuple[Array, Array, Array]:
+    """Endpoint cells of ranged beams: (x, y, has_range)."""
+    has_range = jnp.isfinite(scan.range) & (scan.range < params.range_max) & (scan.range >= 0)
+    r = jnp.where(has_range, scan.range, 0.0)
+    dx, dy = _beam_directions(sensor_pose, scan)
+    return sensor_pose[0] + r * dx, sensor_pose[1] + r * dy, has_range
+
+
+def _capped_lookup(fields: MapFields, grid: Array, x: Array, y: Array, cap: Array) -> Array:
+    row, col, inside = world_to_cell(fields, x, y)
+    return jnp.minimum(lookup(grid, row, col, inside, cap), cap)
+
+
+def _label_distance(
+    fields: MapFields, slot: Array, row: Array, col: Array, inside: Array, cap: Array
+) -> Array:
+    height, width = fields.occ_dist.shape
+    d = fields.label_dist[slot, jnp.clip(row, 0, height - 1), jnp.clip(col, 0, width - 1)]
+    return jnp.minimum(jnp.where(inside, d, cap), cap)
+
+
+def beams_amcl(
+    fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan, config: FilterConfig
+) -> tuple[Array, Array]:
+    """Per-beam likelihood f32[K] and validity bool[K] of AMCL's likelihood field."""
+    x, y, has_range = _range_endpoints(sensor_pose, scan, params)
+    d = _capped_lookup(fields, fields.occ_dist, x, y, params.max_dist)
+    p = params.z_hit * _gauss(d, params.sigma_hit) + params.z_rand / params.range_max
+    return p, has_range
+
+
+def _label_beam_terms(fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan):
+    x, y, has_range = _range_endpoints(sensor_pose, scan, params)
+    slot, has_label = _label_slots(fields, scan)
+    row, col, inside = world_to_cell(fields, x, y)
+    d = _label_distance(fields, slot, row, col, inside, params.max_dist)
+    sigma = label_sigmas(fields, params)[slot]
+    p = params.z_hit * _gauss(d, sigma) + params.z_rand / params.range_max
+    return p, has_range, has_label
+
+
+def beams_range_label(
+    fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan, config: FilterConfig
+) -> tuple[Array, Array]:
+    """Range endpoint scored in the observed label's field (paper: w_occ 0, w_lbl 1)."""
+    p, has_range, has_label = _label_beam_terms(fields, params, sensor_pose, scan)
+    return p, has_range & has_label
+
+
+def beams_range_combined(
+    fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan, config: FilterConfig
+) -> tuple[Array, Array]:
+    """``w_occ * p_range + w_lbl * p_label`` per ranged beam (p_range alone without a label)."""
+    p_range, has_range = beams_amcl(fields, params, sensor_pose, scan, config)
+    p_label, _, has_label = _label_beam_terms(fields, params, sensor_pose, scan)
+    mixed = params.w_occ * p_range + params.w_lbl * p_label
+    return jnp.where(has_label, mixed, p_range), has_range
+
+
+def beams_rays(
+    fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan, config: FilterConfig
+) -> tuple[Array, Array]:
+    """Range-less semantic raycasting: the observed label scored at the first hit."""
+    slot, has_label = _label_slots(fields, scan)
+    dx, dy = _beam_directions(sensor_pose, scan)
+    u0, v0 = world_to_map_frame(fields, sensor_pose[0], sensor_pose[1])
+    cy, sy = jnp.cos(fields.origin[2]), jnp.sin(fields.origin[2])
+    dir_u, dir_v = cy * dx + sy * dy, -sy * dx + cy * dy
+    max_cells = params.ray_max_range / fields.resolution
+    cast = jax.vmap(cast_ray, in_axes=(None, None, None, 0, 0, None, None))
+    _, row, col, hit = cast(fields, u0, v0, dir_u, dir_v, max_cells, config.ray_max_steps)
+    d = _label_distance(fields, slot, row, col, hit, params.max_dist)
+    sigma = label_sigmas(fields, params)[slot]
+    p = params.z_hit * _gauss(d, sigma) + params.z_rand / params.range_max
+    return p, has_label
+
+
+BeamModel = Callable[[MapFields, FilterParams, Array, Scan, FilterConfig], tuple[Array, Array]]
+SENSOR_MODELS: dict[str, BeamModel] = {
+    "amcl": beams_amcl,
+    "range-label": beams_range_label,
+    "range-combined": beams_range_combined,
+    "rays": beams_rays,
+}
+
+
+def get_sensor_model(mode: str) -> BeamModel:
+    """The beam model of ``mode``; ValueError listing the valid names otherwise."""
+    try:
+        return SENSOR_MODELS[mode]
+    except KeyError:
+        raise ValueError(f"unknown sensor mode {mode!r}; valid modes: {', '.join(SENSOR_MODELS)}") from None
+
+
+def aggregate(p: Array, valid: Array, how: str) -> Array:
+    """Combine per-beam likelihoods into one log likelihood (valid beams only)."""
+    if how == "product":
+        return jnp.sum(jnp.where(valid, jnp.log(p), 0.0))
+    # AMCL's likelihood_field: p = 1 + sum(pz^3) -- copied from the peer on purpose.
+    return jnp.log1p(jnp.sum(jnp.where(valid, p * p * p, 0.0)))
+
+
+def log_likelihood(
+    fields: MapFields, params: FilterParams, pose: Array, scan: Scan, config: FilterConfig
+) -> Array:
+    """Log likelihood f32[] of ``scan`` for one particle ``pose`` (base, map frame)."""
+    sensor_pose = compose(pose, params.sensor_offset)
+    p, valid = get_sensor_model(config.mode)(fields, params, sensor_pose, scan, config)
+    return aggregate(p, valid, config.beam_aggregation)
+
+
+def count_terms(fields: MapFields, params: FilterParams, scan: Scan, mode: str) -> Array:
+    """Number of beams of ``scan`` that carry a term in ``mode`` (pose-independent)."""
+    slot = fields.slot_of_id[jnp.clip(scan.label, 0, 255)]
+    has_label = (slot >= 0) & fields.label_present[jnp.maximum(slot, 0)]
+    has_range = jnp.isfinite(scan.range) & (scan.range < params.range_max) & (scan.range >= 0)
+    valid = {
+        "amcl": has_range,
+        "range-label": has_range & has_label,
+        "range-combined": has_range,
+        "rays": has_label,
+    }[mode]
+    return jnp.sum(valid.astype(jnp.int32))

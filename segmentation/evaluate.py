@@ -1,0 +1,146 @@
+"""Score the segmentation network on renders of buildings it never saw.
+
+    python -m segmentation.evaluate [--weights W] [--json out.json]
+
+Test buildings: ``--generated`` buildings from ``EVAL_SEED_BASE`` (the training script
+uses other seeds) and every real floorplan in ``shared/data/floorplans`` (CubiCasa5k,
+R2V, ZInD conversions; never used in training). Each is rendered with a fresh random
+appearance, camera at 1.0 m, half the frames aimed at a door or window (as in
+training). Prints per-class IoU, the mean IoU over wall/door/window, pixel accuracy and
+the scanline label accuracy (band vote, see :mod:`segmentation.scanline`), for the
+generated and the real buildings separately and together, as JSON.
+
+``--colour-baseline`` also scores a per-pixel colour-only classifier (the majority class
+of each RGB bin, 32 levels per channel, fitted on renders of training buildings): the
+renders vary appearance enough that colour alone must not separate the classes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+import torch
+
+from segmentation.camera import Camera
+from segmentation.data import (
+    EVAL_SEED_BASE,
+    TRAIN_SEED_BASE,
+    RenderedSet,
+    generated_maps,
+    real_maps,
+    render_set,
+)
+from segmentation.metrics import SEMANTIC, confusion, iou, scanline_accuracy
+from segmentation.render import CLASS_NAMES, NUM_CLASSES
+from segmentation.weights_io import load_model
+
+EVAL_SEED = 12345
+
+
+def scores(truth: np.ndarray, pred: np.ndarray, camera: Camera) -> dict:
+    """Per-class IoU, mean IoU over wall/door/window and over all classes, pixel and scanline accuracy."""
+    conf = confusion(truth, pred)
+    ious = iou(conf)
+    scan_acc, scan_conf = scanline_accuracy(truth, pred, camera)
+    scan_ious = iou(scan_conf)
+    return {
+        "frames": len(truth),
+        "iou": {CLASS_NAMES[c]: round(float(ious[c]), 4) for c in range(NUM_CLASSES)},
+        "miou_wall_door_window": round(float(np.nanmean(ious[list(SEMANTIC)])), 4),
+        "miou_all": round(float(np.nanmean(ious)), 4),
+        "pixel_accuracy": round(float(np.trace(conf) / conf.sum()), 4),
+        "scanline_accuracy": round(scan_acc, 4),
+        "scanline_iou": {CLASS_NAMES[c]: round(float(scan_ious[c]), 4) for c in (0, *SEMANTIC)},
+    }
+
+
+def colour_classifier(train: RenderedSet, levels: int = 32) -> np.ndarray:
+    """u8[levels**3]: majority class of each quantised RGB bin over ``train`` (global majority if empty)."""
+    q = (train.rgb.astype(np.int64) * levels) // 256
+    bins = (q[..., 0] * levels + q[..., 1]) * levels + q[..., 2]
+    counts = np.zeros((levels**3, NUM_CLASSES), np.int64)
+    np.add.at(counts, (bins.ravel(), train.labels.ravel().astype(np.int64)), 1)
+    table = counts.argmax(1)
+    table[counts.sum(1) == 0] = int(np.bincount(train.labels.ravel(), minlength=NUM_CLASSES).argmax())
+    return table.astype(np.uint8)
+
+
+def colour_predict(table: np.ndarray, rgb: np.ndarray, levels: int = 32) -> np.ndarray:
+    """u8[N, H, W]: the colour-only classifier's labels."""
+    q = (rgb.astype(np.int64) * levels) // 256
+    return table[(q[..., 0] * levels + q[..., 1]) * levels + q[..., 2]]
+
+
+@torch.no_grad()
+def predict(model: torch.nn.Module, rgb: np.ndarray, batch_size: int = 32) -> np.ndarray:
+    """u8[N, H, W] network labels for u8[N, H, W, 3]."""
+    out = []
+    for i in range(0, len(rgb), batch_size):
+        x = torch.from_numpy(rgb[i : i + batch_size]).permute(0, 3, 1, 2).float()
+        out.append(model(x).argmax(1).to(torch.uint8).numpy())
+    return np.concatenate(out)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--weights", default=None, help="state_dict (default: the shipped weights)")
+    ap.add_argument("--generated", type=int, default=24, help="unseen generated buildings")
+    ap.add_argument("--frames", type=int, default=12, help="frames per generated building")
+    ap.add_argument("--real-frames", type=int, default=24, help="frames per real floorplan")
+    ap.add_argument("--colour-baseline", action="store_true", help="also score a colour-only classifier")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", default=None, help="also write the results here")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    camera = Camera.kinect()
+    t0 = time.time()
+    gen = render_set(
+        generated_maps(EVAL_SEED_BASE, args.generated),
+        args.frames,
+        EVAL_SEED,
+        camera,
+        height_range=(1.0, 1.0),
+    )
+    reals = real_maps()
+    real = (
+        render_set(reals, args.real_frames, EVAL_SEED + 1, camera, height_range=(1.0, 1.0)) if reals else None
+    )
+    model = load_model(args.weights)
+    t1 = time.time()
+    pred_gen = predict(model, gen.rgb)
+    pred_real = predict(model, real.rgb) if real is not None else None
+    t_inf = time.time() - t1
+    n_frames = len(gen.rgb) + (len(real.rgb) if real is not None else 0)
+    result: dict = {
+        "weights": args.weights or "shipped",
+        "generated": scores(gen.labels, pred_gen, camera),
+    }
+    if real is not None:
+        result["real"] = scores(real.labels, pred_real, camera)
+        result["real_buildings"] = list(real.names)
+        all_truth = np.concatenate([gen.labels, real.labels])
+        all_pred = np.concatenate([pred_gen, pred_real])
+        result["all"] = scores(all_truth, all_pred, camera)
+    result["inference_ms_per_frame_batch32"] = round(1000 * t_inf / n_frames, 2)
+    if args.colour_baseline:
+        fit = render_set(generated_maps(TRAIN_SEED_BASE, 60), 12, EVAL_SEED + 2, camera)
+        table = colour_classifier(fit)
+        test_truth = np.concatenate([gen.labels] + ([real.labels] if real is not None else []))
+        test_rgb = np.concatenate([gen.rgb] + ([real.rgb] if real is not None else []))
+        result["colour_only_baseline"] = scores(test_truth, colour_predict(table, test_rgb), camera)
+    result["seconds"] = round(time.time() - t0, 1)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        with open(args.json, "w") as handle:
+            handle.write(text + "\n")
+    print(f"evaluated {n_frames} frames in {result['seconds']} s", file=sys.stderr)
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,40 @@
+"""Segmentation scores: confusion matrix, per-class IoU, scanline accuracy."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from segmentation.camera import Camera
+from segmentation.render import CEILING, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
+from segmentation.scanline import extract_scanline
+
+SEMANTIC = (WALL, DOOR, WINDOW)
+
+
+def confusion(truth: np.ndarray, pred: np.ndarray, num_classes: int = NUM_CLASSES) -> np.ndarray:
+    """i64[C, C]: counts of (true class, predicted class) over all pixels."""
+    t = np.asarray(truth, np.int64).ravel()
+    p = np.asarray(pred, np.int64).ravel()
+    return np.bincount(t * num_classes + p, minlength=num_classes**2).reshape(num_classes, num_classes)
+
+
+def iou(conf: np.ndarray) -> np.ndarray:
+    """f64[C]: intersection over union per class (NaN for a class absent from truth and prediction)."""
+    tp = np.diag(conf).astype(np.float64)
+    denom = conf.sum(0) + conf.sum(1) - tp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(denom > 0, tp / denom, np.nan)
+
+
+def scanline_accuracy(truth: np.ndarray, pred: np.ndarray, camera: Camera) -> tuple[float, np.ndarray]:
+    """Fraction of columns whose scanline label (band vote) matches, over frames u8[N, H, W].
+
+    Returns:
+        (accuracy, i64[C, C] confusion of the scanline labels).
+    """
+    conf = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
+    for t, p in zip(truth, pred, strict=True):
+        lt, _, _ = extract_scanline(t, camera, ignore=(FLOOR, CEILING))
+        lp, _, _ = extract_scanline(p, camera, ignore=(FLOOR, CEILING))
+        conf += confusion(lt, lp)
+    return float(np.trace(conf) / max(conf.sum(), 1)), conf

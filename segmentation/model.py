@@ -1,0 +1,100 @@
+"""A compact U-Net (Ronneberger et al. 2015) for the six image classes of SeDAR.
+
+The paper used a SegNet-style encoder-decoder; this is the same family made small
+enough for a CPU: ``depth`` stride-2 stages of two 3x3 conv + BatchNorm + ReLU blocks,
+bilinear upsampling and skip concatenation on the way back. Input is u8-range RGB
+(float, 0..255) in NCHW; output is per-pixel logits f32[N, num_classes, H, W] at the
+input size (any H, W; sizes not divisible by 2**depth are padded internally).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+@dataclass(frozen=True)
+class SegConfig:
+    """Shape-changing knobs of the network.
+
+    Attributes:
+        num_classes: output classes (0 other, 1 wall, 2 door, 3 window, 4 floor, 5 ceiling).
+        base: channels of the first stage; stage i has base * 2**i.
+        depth: number of stride-2 downsampling stages.
+        in_channels: 3 for RGB.
+        stem_stride: 2 runs the whole network at half resolution (a strided first conv,
+            logits upsampled bilinearly at the end): about 4x cheaper, edges within a pixel.
+    """
+
+    num_classes: int = 6
+    base: int = 16
+    depth: int = 3
+    in_channels: int = 3
+    stem_stride: int = 2
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _block(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride=stride, padding=1, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(cout, cout, 3, padding=1, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class UNet(nn.Module):
+    """Encoder-decoder with skips; ``forward(rgb) -> logits``.
+
+    Args:
+        config: the network's shape.
+    """
+
+    def __init__(self, config: SegConfig = SegConfig()) -> None:
+        super().__init__()
+        self.config = config
+        widths = [config.base * 2**i for i in range(config.depth + 1)]
+        self.stem = _block(config.in_channels, widths[0], config.stem_stride)
+        self.down = nn.ModuleList(_block(widths[i], widths[i + 1]) for i in range(config.depth))
+        self.up = nn.ModuleList(
+            _block(widths[i + 1] + widths[i], widths[i]) for i in reversed(range(config.depth))
+        )
+        self.head = nn.Conv2d(widths[0], config.num_classes, 1)
+        self.register_buffer("mean", torch.tensor([0.45, 0.45, 0.45]).view(1, 3, 1, 1) * 255.0)
+        self.register_buffer("std", torch.tensor([0.25, 0.25, 0.25]).view(1, 3, 1, 1) * 255.0)
+
+    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        """rgb: f32[N, 3, H, W] in 0..255 -> logits f32[N, num_classes, H, W]."""
+        _n, _, h, w = rgb.shape
+        mult = 2**self.config.depth * self.config.stem_stride
+        ph, pw = (-h) % mult, (-w) % mult
+        x = (rgb - self.mean) / self.std
+        if ph or pw:
+            x = F.pad(x, (0, pw, 0, ph), mode="replicate")
+        skips = []
+        x = self.stem(x)
+        for down in self.down:
+            skips.append(x)
+            x = down(F.max_pool2d(x, 2))
+        for up in self.up:
+            skip = skips.pop()
+            x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            x = up(torch.cat([x, skip], dim=1))
+        logits = self.head(x)
+        if self.config.stem_stride != 1:
+            logits = F.interpolate(
+                logits, scale_factor=self.config.stem_stride, mode="bilinear", align_corners=False
+            )
+        return logits[:, :, :h, :w]
+
+
+def num_parameters(model: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)

@@ -1,0 +1,201 @@
+"""Label a sequence's camera frames and rewrite its SeDAR scanlines.
+
+``segment_sequence(SEQ)`` reads ``camera.yaml``, ``rgb/`` (and ``depth/`` when present),
+runs the network in batches, extracts the horizon scanline of every frame and rewrites
+the ``label``, ``bearing`` and ``range`` arrays of ``sequence.npz`` atomically (a
+temporary file renamed over the old one), keeping every other array. Network classes
+are mapped to the sequence's ids by *name* (``classes`` in ``map.yaml``): a map without
+a ``window`` class gets 0 where the network sees a window.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import zipfile
+import zlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import yaml
+
+from sedar_jax.errors import InputError
+from sedar_jax.io.atomic import atomic_write_with
+from sedar_jax.io.maps import parse_classes
+from segmentation.camera import Camera, load_camera
+from segmentation.render import CEILING, CLASS_NAMES, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
+from segmentation.scanline import DEFAULT_BAND, extract_scanline
+from segmentation.weights_io import load_model
+
+
+def map_class_lut(map_yaml: Path) -> np.ndarray:
+    """u8[NUM_CLASSES]: canonical network class -> the map's id by name (0 when absent)."""
+    try:
+        data = yaml.safe_load(map_yaml.read_text())
+    except FileNotFoundError:
+        raise InputError(map_yaml, "", "file not found") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise InputError(map_yaml, "", f"cannot read YAML ({exc.__class__.__name__})") from None
+    if not isinstance(data, dict):
+        raise InputError(map_yaml, "", "expected a YAML mapping")
+    classes = parse_classes(map_yaml, data.get("classes"))
+    by_name = {name: cid for cid, name in classes.items()}
+    lut = np.zeros(NUM_CLASSES, np.uint8)
+    for canon in (WALL, DOOR, WINDOW):
+        lut[canon] = by_name.get(CLASS_NAMES[canon], 0)
+    return lut
+
+
+def _frame_paths(folder: Path, num_frames: int) -> list[Path]:
+    if not folder.is_dir():
+        raise InputError(folder, "", "folder not found")
+    names = sorted(p.name for p in folder.glob("*.png"))
+    expected = [f"{i:06d}.png" for i in range(num_frames)]
+    if names != expected:
+        missing = sorted(set(expected) - set(names))
+        extra = sorted(set(names) - set(expected))
+        detail = f"missing {missing[:3]}" if missing else f"unexpected {extra[:3]}"
+        raise InputError(folder, "", f"has {len(names)} frames, sequence.npz has {num_frames} ({detail})")
+    return [folder / n for n in expected]
+
+
+def read_rgb(path: Path, camera: Camera) -> np.ndarray:
+    """u8[H, W, 3] RGB of one frame; InputError if unreadable or the wrong size/type."""
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(path, "", "cannot decode image (missing, corrupt or not a PNG)")
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] not in (3, 4):
+        raise InputError(path, "", f"expected 8-bit RGB, got {image.dtype} with shape {image.shape}")
+    if image.shape[:2] != (camera.height, camera.width):
+        raise InputError(
+            path,
+            "",
+            f"image is {image.shape[1]}x{image.shape[0]}, camera.yaml says {camera.width}x{camera.height}",
+        )
+    return cv2.cvtColor(image[:, :, :3], cv2.COLOR_BGR2RGB)
+
+
+def read_depth(path: Path, camera: Camera) -> np.ndarray:
+    """f32[H, W] z-depth in metres (0 = invalid) of one 16-bit depth PNG."""
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(path, "", "cannot decode image (missing, corrupt or not a PNG)")
+    if image.dtype != np.uint16 or image.ndim != 2:
+        raise InputError(
+            path, "", f"expected a 16-bit single-channel depth image, got {image.dtype} {image.shape}"
+        )
+    if image.shape != (camera.height, camera.width):
+        raise InputError(
+            path,
+            "",
+            f"image is {image.shape[1]}x{image.shape[0]}, camera.yaml says {camera.width}x{camera.height}",
+        )
+    return image.astype(np.float32) / np.float32(camera.depth_scale)
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise InputError(path, "", "file not found")
+    try:
+        with np.load(path, allow_pickle=False) as loaded:
+            arrays = {k: loaded[k] for k in loaded.files}
+    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, AttributeError) as exc:
+        raise InputError(path, "", f"cannot read npz archive ({exc.__class__.__name__})") from None
+    if "stamp" not in arrays:
+        raise InputError(path, "stamp", "missing required key")
+    if arrays["stamp"].ndim != 1:
+        raise InputError(path, "stamp", f"expected shape (T,), got {arrays['stamp'].shape}")
+    return arrays
+
+
+def pick_device(device: str | torch.device | None) -> torch.device:
+    """``device`` if given, else CUDA when torch sees a GPU, else CPU."""
+    if device is not None:
+        return torch.device(device)
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+@torch.no_grad()
+def label_images(model: torch.nn.Module, rgb: np.ndarray, device: torch.device) -> np.ndarray:
+    """u8[N, H, W] canonical classes for u8[N, H, W, 3] RGB images."""
+    x = torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(0, 3, 1, 2).float()
+    return model(x).argmax(1).to(torch.uint8).cpu().numpy()
+
+
+def segment_sequence(
+    sequence_dir: str | Path,
+    weights: str | Path | None = None,
+    batch_size: int = 16,
+    device: str | torch.device | None = None,
+    progress: bool = True,
+    band: int = DEFAULT_BAND,
+) -> dict:
+    """Rewrite ``label``, ``bearing`` and ``range`` of ``sequence.npz`` from the camera frames.
+
+    Args:
+        sequence_dir: a sequence with ``map.yaml``, ``sequence.npz``, ``camera.yaml``, ``rgb/``
+            and optionally ``depth/`` (without it ``range`` becomes all NaN).
+        weights: network weights (default: the shipped ``segmentation/weights/sedar_seg.pt``).
+        batch_size: frames per forward pass.
+        device: torch device (default: CUDA if available, else CPU).
+        progress: print progress to stderr.
+        band: horizon band height for the scanline vote, pixels.
+
+    Returns:
+        Summary: frames, columns, seconds, frames per second, device, count of each label id.
+
+    Raises:
+        InputError: missing or corrupt files, image sizes that disagree with camera.yaml,
+            or a frame count that is not T.
+    """
+    seq = Path(sequence_dir)
+    if not seq.is_dir():
+        raise InputError(seq, "", "sequence directory not found")
+    if batch_size < 1:
+        raise InputError("argument", "batch_size", f"must be >= 1, got {batch_size}")
+    camera, _ = load_camera(seq / "camera.yaml")
+    lut = map_class_lut(seq / "map.yaml")
+    npz_path = seq / "sequence.npz"
+    arrays = _read_npz(npz_path)
+    T = int(arrays["stamp"].shape[0])
+    rgb_paths = _frame_paths(seq / "rgb", T)
+    depth_paths = _frame_paths(seq / "depth", T) if (seq / "depth").exists() else None
+    dev = pick_device(device)
+    model = load_model(weights, dev)
+
+    labels = np.zeros((T, camera.width), np.uint8)
+    ranges = np.full((T, camera.width), np.nan, np.float32)
+    bearing = camera.bearings()
+    t0 = time.time()
+    for start in range(0, T, batch_size):
+        stop = min(start + batch_size, T)
+        rgb = np.stack([read_rgb(p, camera) for p in rgb_paths[start:stop]])
+        pred = label_images(model, rgb, dev)
+        for j, i in enumerate(range(start, stop)):
+            depth = read_depth(depth_paths[i], camera) if depth_paths is not None else None
+            lab, bearing, rng = extract_scanline(pred[j], camera, depth, band=band, ignore=(FLOOR, CEILING))
+            labels[i] = lut[lab]
+            ranges[i] = rng
+        if progress:
+            print(
+                f"segment: {stop}/{T} frames ({stop / max(time.time() - t0, 1e-9):.1f} fps)", file=sys.stderr
+            )
+    seconds = time.time() - t0
+
+    arrays["label"] = labels
+    arrays["bearing"] = bearing.astype(np.float32)
+    arrays["range"] = ranges
+    if "range_max" not in arrays:
+        arrays["range_max"] = np.float32(camera.range_max)
+    atomic_write_with(npz_path, lambda handle: np.savez_compressed(handle, **arrays))
+    ids, counts = np.unique(labels, return_counts=True)
+    return {
+        "frames": T,
+        "columns": camera.width,
+        "seconds": round(seconds, 3),
+        "fps": round(T / max(seconds, 1e-9), 2),
+        "device": str(dev),
+        "label_counts": {int(i): int(c) for i, c in zip(ids, counts, strict=True)},
+    }

@@ -1,0 +1,137 @@
+"""Train the segmentation network on renders of generated buildings (CPU, fixed seed).
+
+    python -m segmentation.train --out segmentation/weights/sedar_seg.pt
+
+Renders a pool of frames from ``--buildings`` generated floorplans (seeds from
+``TRAIN_SEED_BASE``), then runs ``--steps`` AdamW steps of class-weighted cross-entropy
+with random horizontal flips and a one-cycle learning rate. Validation uses buildings
+from ``EVAL_SEED_BASE + 500_000`` (neither trained on nor in ``evaluate``'s set).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from segmentation.data import EVAL_SEED_BASE, TRAIN_SEED_BASE, generated_maps, render_set
+from segmentation.metrics import SEMANTIC, confusion, iou
+from segmentation.model import SegConfig, UNet, num_parameters
+from segmentation.render import CLASS_NAMES, NUM_CLASSES
+from segmentation.weights_io import DEFAULT_WEIGHTS, save_weights
+
+
+def class_weights(labels: np.ndarray, power: float = 0.5) -> torch.Tensor:
+    """f32[C]: (median frequency / frequency) ** power, clipped to [0.2, 10]."""
+    freq = np.bincount(labels.ravel(), minlength=NUM_CLASSES).astype(np.float64)
+    freq = np.maximum(freq / freq.sum(), 1e-6)
+    w = (np.median(freq) / freq) ** power
+    return torch.tensor(np.clip(w, 0.2, 10.0), dtype=torch.float32)
+
+
+@torch.no_grad()
+def predict(model: UNet, rgb: np.ndarray, batch_size: int = 32) -> np.ndarray:
+    """u8[N, H, W] argmax classes for u8[N, H, W, 3] images."""
+    model.eval()
+    out = []
+    for i in range(0, len(rgb), batch_size):
+        x = torch.from_numpy(rgb[i : i + batch_size]).permute(0, 3, 1, 2).float()
+        out.append(model(x).argmax(1).to(torch.uint8).numpy())
+    return np.concatenate(out)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(DEFAULT_WEIGHTS))
+    ap.add_argument("--buildings", type=int, default=300)
+    ap.add_argument("--frames-per-building", type=int, default=16)
+    ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--base", type=int, default=16)
+    ap.add_argument("--depth", type=int, default=4)
+    ap.add_argument("--val-buildings", type=int, default=10)
+    ap.add_argument("--log-every", type=int, default=100)
+    ap.add_argument("--max-minutes", type=float, default=60.0, help="stop early (and save) after this long")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    t0 = time.time()
+    train = render_set(
+        generated_maps(TRAIN_SEED_BASE + args.seed * 100_000, args.buildings),
+        args.frames_per_building,
+        seed=args.seed,
+        progress=True,
+    )
+    val = render_set(generated_maps(EVAL_SEED_BASE + 500_000, args.val_buildings), 8, seed=args.seed + 1)
+    t_render = time.time() - t0
+    print(f"rendered {len(train.rgb)} train / {len(val.rgb)} val frames in {t_render:.0f} s", file=sys.stderr)
+
+    config = SegConfig(base=args.base, depth=args.depth)
+    model = UNet(config).to(memory_format=torch.channels_last)
+    weights = class_weights(train.labels)
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.steps, pct_start=0.1)
+    n = len(train.rgb)
+    t1 = time.time()
+    running = 0.0
+    step = 0
+    for step in range(1, args.steps + 1):
+        model.train()
+        idx = rng.integers(n, size=args.batch)
+        x = torch.from_numpy(train.rgb[idx]).permute(0, 3, 1, 2).float()
+        y = torch.from_numpy(train.labels[idx]).long()
+        flip = torch.from_numpy(rng.random(args.batch) < 0.5)
+        x[flip] = x[flip].flip(-1)
+        y[flip] = y[flip].flip(-1)
+        loss = F.cross_entropy(model(x.contiguous(memory_format=torch.channels_last)), y, weight=weights)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        running += float(loss.detach())
+        if step % args.log_every == 0 or step == args.steps:
+            pred = predict(model, val.rgb)
+            ious = iou(confusion(val.labels, pred))
+            miou = float(np.nanmean(ious[list(SEMANTIC)]))
+            print(
+                json.dumps(
+                    {
+                        "step": step,
+                        "loss": round(running / args.log_every, 4),
+                        "val_miou_wdw": round(miou, 4),
+                        "val_iou": {CLASS_NAMES[c]: round(float(ious[c]), 3) for c in range(NUM_CLASSES)},
+                        "minutes": round((time.time() - t1) / 60, 2),
+                    }
+                ),
+                flush=True,
+            )
+            running = 0.0
+        if (time.time() - t1) / 60 > args.max_minutes:
+            print(f"stopping at step {step}: --max-minutes {args.max_minutes} reached", file=sys.stderr)
+            break
+    t_train = time.time() - t1
+    info = {
+        "trained_steps": step,
+        "args": vars(args),
+        "train_frames": int(n),
+        "render_seconds": round(t_render, 1),
+        "train_seconds": round(t_train, 1),
+        "torch": torch.__version__,
+        "parameters": num_parameters(model),
+    }
+    save_weights(model, args.out, info)
+    print(json.dumps({"saved": args.out, **info}), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,290 @@
+"""Tests of the segmentation stage: renderer, scanline extraction, network, sequence rewrite."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+torch = pytest.importorskip("torch")
+torch.set_num_threads(1)
+
+from sedar_jax.errors import InputError  # noqa: E402
+from sedar_jax.io.maps import save_map  # noqa: E402
+from segmentation.camera import Camera, load_camera  # noqa: E402
+from segmentation.data import EVAL_SEED_BASE, real_floorplans  # noqa: E402
+from segmentation.floorplan import generate_building  # noqa: E402
+from segmentation.model import SegConfig, UNet  # noqa: E402
+from segmentation.render import (  # noqa: E402
+    CEILING,
+    DOOR,
+    FLOOR,
+    OTHER,
+    WALL,
+    WINDOW,
+    augment_rgb,
+    canonical_lut,
+    random_style,
+    render_frame,
+    sample_poses,
+    solid_mask,
+    write_camera_frames,
+)
+from segmentation.scanline import band_rows, extract_scanline  # noqa: E402
+from segmentation.weights_io import DEFAULT_WEIGHTS, load_model  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def oracle_ray(semantic_map, pose, bearing, step_frac=0.02, max_range=30.0):
+    """Slow, obvious raycast: march in tiny steps until a solid cell; (distance, canonical label)."""
+    solid = solid_mask(semantic_map)
+    lut = canonical_lut(semantic_map)
+    step = semantic_map.resolution * step_frac
+    a = pose[2] + bearing
+    for k in range(1, int(max_range / step)):
+        d = k * step
+        r, c = semantic_map.world_to_pixel(pose[0] + d * math.cos(a), pose[1] + d * math.sin(a))
+        r, c = int(r), int(c)
+        if not (0 <= r < semantic_map.height and 0 <= c < semantic_map.width):
+            return max_range, OTHER
+        if solid[r, c]:
+            return d, int(lut[semantic_map.labels[r, c]])
+    return max_range, OTHER
+
+
+@pytest.fixture(scope="module")
+def building():
+    return generate_building(EVAL_SEED_BASE + 3, resolution=0.1, size_m=(12.0, 9.0))
+
+
+def test_horizon_row_matches_raycast(building):
+    camera = Camera.kinect(80, 60)
+    rng = np.random.default_rng(0)
+    style = random_style(building, rng, camera.height_m, furniture=False)
+    row = round(camera.cy)
+    agree, total, depth_err = 0, 0, []
+    for pose in sample_poses(building, rng, 3):
+        frame = render_frame(building, tuple(pose), camera, style)
+        for u, b in enumerate(camera.bearings()):
+            dist, lab = oracle_ray(building, pose, float(b))
+            total += 1
+            if frame.labels[row, u] == lab:
+                agree += 1
+                depth_err.append(abs(frame.depth[row, u] - dist * math.cos(b)))
+    assert agree / total >= 0.97
+    assert np.median(depth_err) < 0.01 and np.max(depth_err) < 0.05
+
+
+def test_rendered_geometry_doors_windows_heights(building):
+    m = building
+    lut = canonical_lut(m)[m.labels]
+    camera = Camera.kinect()
+    style = random_style(m, np.random.default_rng(1), camera.height_m, furniture=False)
+    rng = np.random.default_rng(2)
+    seen = set()
+    for pose in sample_poses(m, rng, 12):
+        f = render_frame(m, tuple(pose), camera, style)
+        seen |= set(np.unique(f.labels).tolist())
+        # floor only below the horizon, ceiling only above
+        rows = np.arange(camera.height)[:, None]
+        assert not np.any((f.labels == FLOOR) & (rows < camera.cy))
+        assert not np.any((f.labels == CEILING) & (rows > camera.cy))
+        # doors never reach the ceiling: a wall lintel sits above every door column
+        for u in np.nonzero((f.labels == DOOR).any(0))[0]:
+            col = f.labels[:, u]
+            top_door = np.nonzero(col == DOOR)[0].min()
+            above = col[:top_door]
+            if above.size and (above == CEILING).any():
+                assert (above == WALL).any()
+    assert {WALL, FLOOR, CEILING} <= seen
+    assert lut.max() >= DOOR
+
+
+def test_extract_scanline_hand_made():
+    camera = Camera(width=6, height=9, fx=3.0, fy=3.0, cx=2.5, cy=4.0)
+    img = np.full((9, 6), WALL, np.uint8)
+    img[:, 1] = FLOOR  # all floor -> 0
+    img[:, 2] = [CEILING] * 3 + [DOOR, DOOR, WALL, DOOR] + [FLOOR] * 2  # vote door
+    img[:, 3] = [CEILING] * 4 + [WINDOW] + [FLOOR] * 4  # only one voting row
+    img[:, 4] = OTHER  # furniture
+    img[:, 5] = [WALL] * 4 + [OTHER] * 5  # tie 3/3 in band rows 1..7? -> counted below
+    rows = band_rows(camera, band=5)
+    assert rows.tolist() == [2, 3, 4, 5, 6]
+    depth = np.full((9, 6), 2.0, np.float32)
+    depth[:, 0] = 0.0  # invalid
+    depth[2:7, 3] = [0, 0, 3.0, 0, 0]
+    label, bearing, rng = extract_scanline(img, camera, depth, band=5)
+    assert label.dtype == np.uint8 and bearing.dtype == np.float32 and rng.dtype == np.float32
+    assert label.tolist()[:5] == [WALL, 0, DOOR, WINDOW, OTHER]
+    # column 5: rows 2,3 wall, rows 4,5,6 other -> other wins 3:2
+    assert label[5] == OTHER
+    np.testing.assert_allclose(bearing, np.arctan2(2.5 - np.arange(6), 3.0), rtol=1e-6)
+    assert bearing[0] > 0 > bearing[5]
+    assert np.isnan(rng[0])
+    np.testing.assert_allclose(rng[3], 3.0 / math.cos(bearing[3]), rtol=1e-6)
+    np.testing.assert_allclose(rng[1], 2.0 / math.cos(bearing[1]), rtol=1e-6)
+    no_depth = extract_scanline(img, camera, band=5)[2]
+    assert np.all(np.isnan(no_depth))
+    # a tie goes to the row nearer cy
+    img2 = np.full((9, 6), FLOOR, np.uint8)
+    img2[3, :], img2[4, :], img2[5, :] = DOOR, WINDOW, WALL
+    assert extract_scanline(img2, camera, band=3)[0][0] == WINDOW
+
+
+def test_model_forward_shapes():
+    model = UNet(SegConfig(base=4, depth=2)).eval()
+    with torch.no_grad():
+        assert model(torch.rand(2, 3, 120, 160) * 255).shape == (2, 6, 120, 160)
+        assert model(torch.rand(1, 3, 50, 70) * 255).shape == (1, 6, 50, 70)
+    full = UNet(SegConfig(stem_stride=1, base=4, depth=3)).eval()
+    with torch.no_grad():
+        assert full(torch.rand(1, 3, 33, 41)).shape == (1, 6, 33, 41)
+
+
+@pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason="no shipped weights")
+def test_shipped_weights_label_unseen_render():
+    assert DEFAULT_WEIGHTS.stat().st_size < 8e6
+    model = load_model()
+    maps = [generate_building(EVAL_SEED_BASE + 7)]
+    reals = real_floorplans()
+    if reals:
+        from sedar_jax.io.maps import load_map
+
+        maps.append(load_map(reals[-1]))
+    camera = Camera.kinect()
+    rng = np.random.default_rng(3)
+    accs = []
+    for m in maps:
+        style = random_style(m, rng, camera.height_m)
+        for pose in sample_poses(m, rng, 4):
+            f = render_frame(m, tuple(pose), camera, style)
+            rgb = augment_rgb(f.rgb, rng)
+            with torch.no_grad():
+                pred = model(torch.from_numpy(rgb).permute(2, 0, 1)[None].float()).argmax(1)[0].numpy()
+            accs.append(float((pred == f.labels).mean()))
+    assert np.mean(accs) >= 0.8
+
+
+def test_import_segmentation_does_not_load_jax():
+    code = (
+        "import sys, segmentation, segmentation.render, segmentation.segment, segmentation.evaluate, "
+        "segmentation.train, segmentation.scanline; "
+        "bad = [m for m in sys.modules if m == 'jax' or m.startswith('jax.')]; "
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
+
+
+def _sequence(
+    tmp_path: Path, building, num_frames: int = 4, classes: dict | None = None
+) -> tuple[Path, Camera]:
+    """A tiny sequence: map, camera frames and a sequence.npz with placeholder scanlines."""
+    seq = tmp_path / "seq"
+    m = building
+    if classes is not None:  # same geometry, other ids: remap labels by name
+        by_name = {v: k for k, v in classes.items()}
+        relabel = np.zeros(256, np.uint8)
+        for cid, name in m.classes.items():
+            relabel[cid] = by_name[name]
+        from dataclasses import replace
+
+        m = replace(m, labels=relabel[m.labels], classes=classes)
+    save_map(m, seq)
+    poses = sample_poses(m, np.random.default_rng(5), num_frames)
+    camera = write_camera_frames(seq, m, poses, seed=3)
+    np.savez(
+        seq / "sequence.npz",
+        stamp=np.arange(num_frames, dtype=np.float64),
+        odom=poses,
+        bearing=np.zeros(3, np.float32),
+        label=np.zeros((num_frames, 3), np.uint8),
+        range=np.zeros((num_frames, 3), np.float32),
+        range_max=np.float32(4.5),
+        extra=np.arange(3),
+    )
+    return seq, camera
+
+
+def test_write_camera_frames_spec(tmp_path, building):
+    seq, camera = _sequence(tmp_path, building, num_frames=3)
+    for sub in ("rgb", "depth", "labels"):
+        assert sorted(p.name for p in (seq / sub).iterdir()) == ["000000.png", "000001.png", "000002.png"]
+    rgb = cv2.imread(str(seq / "rgb" / "000001.png"), cv2.IMREAD_UNCHANGED)
+    depth = cv2.imread(str(seq / "depth" / "000001.png"), cv2.IMREAD_UNCHANGED)
+    labels = cv2.imread(str(seq / "labels" / "000001.png"), cv2.IMREAD_UNCHANGED)
+    assert rgb.dtype == np.uint8 and rgb.shape == (120, 160, 3)
+    assert depth.dtype == np.uint16 and depth.shape == (120, 160)
+    assert labels.dtype == np.uint8 and labels.shape == (120, 160)
+    cam, image_classes = load_camera(seq / "camera.yaml")
+    assert cam == camera and image_classes == {4: "floor", 5: "ceiling"}
+    raw = yaml.safe_load((seq / "camera.yaml").read_text())
+    assert {"width", "height", "fx", "fy", "cx", "cy", "height_m", "depth_scale"} <= set(raw)
+    assert math.isclose(2 * math.degrees(math.atan(cam.width / 2 / cam.fx)), 58.0, rel_tol=1e-9)
+    assert set(np.unique(labels).tolist()) <= {0, 1, 2, 3, 4, 5}
+    # depth in millimetres, 0 outside the Kinect range, matching a clean render
+    pose = np.load(seq / "sequence.npz")["odom"][1] if (seq / "sequence.npz").exists() else None
+    clean = render_frame(
+        building, tuple(pose), cam, random_style(building, np.random.default_rng(0), 1.0, False)
+    )
+    valid = depth > 0
+    metres = depth.astype(np.float64) / cam.depth_scale
+    assert np.all((metres[valid] >= cam.range_min) & (metres[valid] <= cam.range_max))
+    walls = valid & (labels == 1) & (clean.labels == WALL)
+    if walls.any():
+        assert np.median(np.abs(metres[walls] - clean.depth[walls])) < 0.05
+
+
+def test_segment_sequence_rewrites_npz(tmp_path, building):
+    pytest.importorskip("segmentation.weights_io")
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip("no shipped weights")
+    classes = {2: "wall", 5: "door", 7: "window"}
+    seq, camera = _sequence(tmp_path, building, num_frames=3, classes=classes)
+    from segmentation.segment import segment_sequence
+
+    summary = segment_sequence(seq, batch_size=2, progress=False)
+    assert summary["frames"] == 3
+    out = np.load(seq / "sequence.npz")
+    assert out["label"].shape == (3, 160) and out["label"].dtype == np.uint8
+    assert out["bearing"].shape == (160,) and out["bearing"].dtype == np.float32
+    assert out["range"].shape == (3, 160) and out["range"].dtype == np.float32
+    assert out["extra"].tolist() == [0, 1, 2] and float(out["range_max"]) == 4.5
+    assert set(np.unique(out["label"]).tolist()) <= {0, 2, 5, 7}
+    # agreement with the ground-truth scanline of labels/ (ids by name)
+    _, image_classes = load_camera(seq / "camera.yaml")
+    agree = []
+    for i in range(3):
+        truth = cv2.imread(str(seq / "labels" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        gt, _, _ = extract_scanline(truth, camera, ignore=tuple(image_classes))
+        agree.append(np.mean(gt == out["label"][i]))
+    assert np.mean(agree) >= 0.7
+    assert np.isfinite(out["range"]).mean() > 0.3
+
+
+def test_segment_sequence_input_errors(tmp_path, building):
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip("no shipped weights")
+    from segmentation.segment import segment_sequence
+
+    seq, _ = _sequence(tmp_path, building, num_frames=2)
+    before = (seq / "sequence.npz").read_bytes()
+    (seq / "rgb" / "000001.png").write_bytes(b"not a png")
+    with pytest.raises(InputError, match=r"000001\.png"):
+        segment_sequence(seq, progress=False)
+    cv2.imwrite(str(seq / "rgb" / "000001.png"), np.zeros((60, 80, 3), np.uint8))
+    with pytest.raises(InputError, match="80x60"):
+        segment_sequence(seq, progress=False)
+    (seq / "rgb" / "000001.png").unlink()
+    with pytest.raises(InputError, match="has 1 frames"):
+        segment_sequence(seq, progress=False)
+    assert (seq / "sequence.npz").read_bytes() == before
+    with pytest.raises(InputError, match=r"camera\.yaml"):
+        (seq / "camera.yaml").unlink()
+        segment_sequence(seq, progress=False)

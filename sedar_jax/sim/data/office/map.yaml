@@ -1,0 +1,9 @@
+image: map.pgm
+resolution: 0.1
+origin: [0.0, 0.0, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+mode: trinary
+labels: labels.png
+classes: {1: wall, 2: door, 3: window}

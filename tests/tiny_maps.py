@@ -48,3 +48,43 @@ def corridor_with_rooms(num_rooms: int = 4, room: int = 30, resolution: float = 
         occ[room, c - 4 : c + 4] = FREE
         lab[room, c - 4 : c + 4] = DOOR
     return SemanticMap(occ, lab, dict(CLASSES), resolution, (0.0, 0.0, 0.0))
+
+
+PILLAR = 4  # a class named in ``classes`` that no cell carries (see open_room)
+
+
+def open_room(
+    height: int = 24,
+    width: int = 32,
+    resolution: float = 0.1,
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> SemanticMap:
+    """A room whose left wall has a plain free gap (no label), so rays can leave the map;
+    a door in the top wall, a window on the right, a free-standing wall block, and a
+    ``pillar`` class named in ``classes`` but carried by no cell."""
+    occ = np.full((height, width), FREE, np.int8)
+    lab = np.zeros((height, width), np.uint8)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = OCCUPIED
+    lab[occ == OCCUPIED] = WALL
+    gap = slice(height // 2 - 3, height // 2 + 3)
+    occ[gap, 0] = FREE
+    lab[gap, 0] = 0
+    occ[0, 10:15] = FREE
+    lab[0, 10:15] = DOOR
+    lab[5:12, -1] = WINDOW
+    occ[14:17, 20:23] = OCCUPIED
+    lab[14:17, 20:23] = WALL
+    classes = {**CLASSES, PILLAR: "pillar"}
+    return SemanticMap(occ, lab, classes, resolution, origin)
+
+
+def no_door_room(height: int = 16, width: int = 20, resolution: float = 0.05) -> SemanticMap:
+    """A closed room with walls and a window but no door cell ("door" is still named in
+    ``classes``), and a patch of unknown cells."""
+    occ = np.full((height, width), FREE, np.int8)
+    lab = np.zeros((height, width), np.uint8)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = OCCUPIED
+    lab[occ == OCCUPIED] = WALL
+    lab[4:9, 0] = WINDOW
+    occ[6:8, 12:15] = -1
+    return SemanticMap(occ, lab, dict(CLASSES), resolution, (-0.3, 0.4, -0.5))

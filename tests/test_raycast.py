@@ -1,0 +1,232 @@
+"""Jitted semantic raycasting against the exact Amanatides-Woo traversal (tests/oracle.py).
+
+The engine's sphere tracing falls back to DDA steps that end ``_BOUNDARY_NUDGE`` (1e-3
+cells) past each boundary, so a ray passing within ~1e-3 cells of a cell corner may
+cross both boundaries in one step: the only disagreement allowed here, and it must be
+rare (>= 99.9 % of hits in the same cell) and explained by the oracle's corner gap.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import tiny_maps
+from jax import Array
+from oracle import RayResult, map_metres_to_world, oracle_fields, world_ray
+
+from sedar_jax.config import Settings
+from sedar_jax.fields import MapFields, build_fields
+from sedar_jax.io.maps import FREE, SemanticMap
+from sedar_jax.pf import geometry
+from sedar_jax.pf.raycast import cast_ray
+
+NUM_RAYS = 6000  # one shape for every call: each map compiles once per step budget
+DEFAULT_STEPS = Settings().ray_max_steps
+CORNER_GAP = 2e-3  # cells: twice the engine's boundary nudge
+HIT_MATCH_MIN = 0.999
+BUDGET_MIN = 0.995
+
+
+def _cast_world(
+    fields: MapFields, x: Array, y: Array, angle: Array, max_range_m: Array, num_steps: int
+) -> tuple[Array, Array, Array, Array]:
+    """One world-frame ray (position m, heading rad) through the engine's frame maths."""
+    u0, v0 = geometry.world_to_map_frame(fields, x, y)
+    a = angle - fields.origin[2]
+    return cast_ray(fields, u0, v0, jnp.cos(a), jnp.sin(a), max_range_m / fields.resolution, num_steps)
+
+
+cast_world = jax.jit(jax.vmap(_cast_world, in_axes=(None, 0, 0, 0, None, None)), static_argnums=5)
+
+
+class Batch:
+    """Random rays on one map, cast by the engine and by the oracle."""
+
+    def __init__(
+        self,
+        semantic_map: SemanticMap,
+        lo: float,
+        hi: float,
+        max_range_m: float,
+        seed: int,
+        steps: tuple[int, ...] = (DEFAULT_STEPS,),
+        free_only: bool = False,
+    ) -> None:
+        self.map = semantic_map
+        self.max_range_m = max_range_m
+        self.max_cells = max_range_m / semantic_map.resolution
+        fields, _ = build_fields(semantic_map)
+        self.fields = jax.device_put(fields)
+        self.of = oracle_fields(semantic_map)
+        rng = np.random.default_rng(seed)
+        # uniform over [lo, hi] of the map's extent along its own axes
+        uv = rng.uniform(lo, hi, size=(4 * NUM_RAYS, 2)) * np.array(semantic_map.size_m)
+        if free_only:  # particles live in free space
+            res, height = semantic_map.resolution, semantic_map.height
+            cells = (height - 1 - np.floor(uv[:, 1] / res).astype(int), np.floor(uv[:, 0] / res).astype(int))
+            uv = uv[semantic_map.occupancy[cells] == FREE]
+        uv = uv[:NUM_RAYS]
+        self.xy = np.array([map_metres_to_world(semantic_map, u, v) for u, v in uv], np.float32)
+        self.angle = rng.uniform(-math.pi, math.pi, NUM_RAYS).astype(np.float32)
+        self.engine = {s: self.cast(self.xy, self.angle, s) for s in steps}
+        self.ref: list[RayResult] = [
+            world_ray(semantic_map, self.of.stop, float(p[0]), float(p[1]), float(a), max_range_m)
+            for p, a in zip(self.xy, self.angle, strict=True)
+        ]
+        self.kind = np.array([r.kind for r in self.ref])
+        self.row = np.array([r.row for r in self.ref])
+        self.col = np.array([r.col for r in self.ref])
+        self.dist = np.array([r.distance for r in self.ref])
+        self.gap = np.array([r.min_tie_gap for r in self.ref])
+
+    def cast(self, xy: np.ndarray, angle: np.ndarray, steps: int) -> dict[str, np.ndarray]:
+        t, row, col, hit = cast_world(
+            self.fields,
+            jnp.asarray(xy[:, 0]),
+            jnp.asarray(xy[:, 1]),
+            jnp.asarray(angle),
+            jnp.float32(self.max_range_m),
+            steps,
+        )
+        row, col = np.asarray(row), np.asarray(col)
+        inside = (row >= 0) & (row < self.map.height) & (col >= 0) & (col < self.map.width)
+        return {"t": np.asarray(t), "row": row, "col": col, "hit": np.asarray(hit), "inside": inside}
+
+    def same_hit(self, steps: int = DEFAULT_STEPS) -> np.ndarray:
+        e = self.engine[steps]
+        return (self.kind == "hit") & e["hit"] & (e["row"] == self.row) & (e["col"] == self.col)
+
+    def unfinished(self, steps: int) -> np.ndarray:
+        """Rays still marching after ``steps``: no hit, inside the map, within range."""
+        e = self.engine[steps]
+        return ~e["hit"] & e["inside"] & (e["t"] <= self.max_cells)
+
+
+BATCHES = {
+    # closed room, rotated and shifted map, origins anywhere in it (walls included)
+    "box_room": (partial(tiny_maps.box_room, origin=(1.5, -2.0, 0.3)), 0.0, 1.0, 10.0, 0),
+    # open room: origins inside and around the map; short range: range misses too
+    "open_room_short": (partial(tiny_maps.open_room, origin=(-3.0, 0.7, -2.2)), -0.2, 1.2, 1.0, 1),
+    "open_room_long": (partial(tiny_maps.open_room, origin=(-3.0, 0.7, -2.2)), -0.2, 1.2, 10.0, 2),
+}
+
+
+@pytest.fixture(scope="module")
+def batches() -> dict[str, Batch]:
+    return {
+        name: Batch(make(), lo, hi, max_range, seed)
+        for name, (make, lo, hi, max_range, seed) in BATCHES.items()
+    }
+
+
+@pytest.fixture(scope="module")
+def corridor() -> Batch:
+    semantic_map = tiny_maps.corridor_with_rooms()
+    return Batch(
+        semantic_map, 0.0, 1.0, Settings().ray_max_range, 3, steps=(DEFAULT_STEPS, 1024), free_only=True
+    )
+
+
+def test_hits_land_in_the_same_cell(batches: dict[str, Batch], record_property) -> None:
+    total_hits = total_same = 0
+    for name, b in batches.items():
+        hits = b.kind == "hit"
+        same = b.same_hit()
+        total_hits += int(hits.sum())
+        total_same += int(same.sum())
+        record_property(f"hit_match_{name}", f"{same.sum()}/{hits.sum()}")
+        print(f"{name}: {same.sum()}/{hits.sum()} hits in the same cell ({same.sum() / hits.sum():.5f})")
+        # every disagreement is a ray grazing a cell corner (within the boundary nudge)
+        bad = np.nonzero(hits & ~same)[0]
+        assert np.all(b.gap[bad] < CORNER_GAP), [(i, b.ref[i], b.gap[i]) for i in bad]
+        # the reported distance is the entry distance of the stopping cell (+ the nudge)
+        e = b.engine[DEFAULT_STEPS]
+        np.testing.assert_allclose(e["t"][same], b.dist[same], atol=2e-3 + 1e-5 * b.max_cells)
+    rate = total_same / total_hits
+    record_property("hit_match_rate", rate)
+    print(f"pooled hit-match rate {total_same}/{total_hits} = {rate:.5f}")
+    assert total_hits > 5000
+    assert rate >= HIT_MATCH_MIN
+
+
+def test_misses_agree(batches: dict[str, Batch]) -> None:
+    for name, b in batches.items():
+        e = b.engine[DEFAULT_STEPS]
+        explained = b.gap < CORNER_GAP
+        left = b.kind == "left"
+        out_of_range = b.kind == "range"
+        if name.startswith("open_room"):
+            assert left.sum() > 500, name  # rays leaving through the gap and from outside
+        if name == "open_room_short":
+            assert out_of_range.sum() > 300
+        # left the map: no hit, and the ray ended off the map
+        ok_left = ~e["hit"] & ~e["inside"]
+        assert np.all(ok_left[left] | explained[left]), name
+        # beyond the maximum range: no hit, and the ray stopped past the range
+        near_range = np.abs(b.dist - b.max_cells) < CORNER_GAP
+        ok_range = ~e["hit"] & (e["t"] > b.max_cells)
+        assert np.all((ok_range | explained | near_range)[out_of_range]), name
+        # and no engine hit where the oracle found none (up to corner ties)
+        assert np.all(~e["hit"][left | out_of_range] | explained[left | out_of_range]), name
+
+
+def test_rays_starting_inside_a_wall_hit_immediately(batches: dict[str, Batch]) -> None:
+    b = batches["box_room"]
+    rows, cols = np.nonzero(b.of.stop)
+    rng = np.random.default_rng(7)
+    pick = rng.integers(0, len(rows), NUM_RAYS)
+    # random points inside stopping cells (not too close to their edges)
+    du, dv = rng.uniform(0.05, 0.95, size=(2, NUM_RAYS))
+    res = b.map.resolution
+    u = (cols[pick] + du) * res
+    v = (b.map.height - 1 - rows[pick] + dv) * res
+    xy = np.array([map_metres_to_world(b.map, a, c) for a, c in zip(u, v, strict=True)], np.float32)
+    angle = rng.uniform(-math.pi, math.pi, NUM_RAYS).astype(np.float32)
+    e = b.cast(xy, angle, DEFAULT_STEPS)
+    assert np.all(e["hit"])
+    assert np.all(e["t"] == 0.0)
+    np.testing.assert_array_equal(e["row"], rows[pick])
+    np.testing.assert_array_equal(e["col"], cols[pick])
+
+
+def test_default_step_budget_suffices_on_corridor(corridor: Batch, record_property) -> None:
+    b = corridor
+    unfinished = b.unfinished(DEFAULT_STEPS)
+    assert not b.unfinished(1024).any()
+    share = 1.0 - unfinished.mean()
+    record_property("budget_ok_share", share)
+    record_property("budget_unfinished", int(unfinished.sum()))
+    print(
+        f"corridor_with_rooms: {unfinished.sum()}/{NUM_RAYS} rays need more than {DEFAULT_STEPS} steps "
+        f"({share:.5f} finish within the budget)"
+    )
+    # with the large budget the traversal matches the oracle as well as on the small maps
+    hits = b.kind == "hit"
+    same = b.same_hit(1024)
+    assert same.sum() / hits.sum() >= HIT_MATCH_MIN
+    assert np.all(b.gap[hits & ~same] < CORNER_GAP)
+    assert share >= BUDGET_MIN
+
+
+def test_jit_and_no_jit_agree(batches: dict[str, Batch]) -> None:
+    b = batches["open_room_long"]
+    n = 16
+    jitted = {k: v[:n] for k, v in b.engine[DEFAULT_STEPS].items()}
+    with jax.disable_jit():
+        t, row, col, hit = jax.vmap(_cast_world, in_axes=(None, 0, 0, 0, None, None))(
+            b.fields,
+            jnp.asarray(b.xy[:n, 0]),
+            jnp.asarray(b.xy[:n, 1]),
+            jnp.asarray(b.angle[:n]),
+            jnp.float32(b.max_range_m),
+            DEFAULT_STEPS,
+        )
+    np.testing.assert_array_equal(np.asarray(hit), jitted["hit"])
+    np.testing.assert_array_equal(np.asarray(row)[jitted["hit"]], jitted["row"][jitted["hit"]])
+    np.testing.assert_array_equal(np.asarray(col)[jitted["hit"]], jitted["col"][jitted["hit"]])
+    np.testing.assert_allclose(np.asarray(t)[jitted["hit"]], jitted["t"][jitted["hit"]], atol=1e-4)

@@ -8,10 +8,10 @@ trajectory and the furniture where they were.
 The ground truth is the base pose in the *map* frame. The robot drives in the world
 (:func:`~sedar_jax.sim.sensor.make_world`): around its furniture and through its
 (shifted) doors; with a scale error its odometry and ranges are in world metres,
-``scale`` times the map's.
+``scale`` times the map's (its speed limits stay in map metres per second).
 
-A *kidnapping* (``kidnap_at=k``): at frame k the robot is carried to a different
-region (at least 5 m away where the map allows). The ground truth jumps; the odometry
+A *kidnapping* (``kidnap_at=k``): at frame k the robot is carried to another room
+(not the corridors, at least 5 m away where the map allows). The ground truth jumps; the odometry
 increment from frame k - 1 to k is exactly zero, since the wheels did not turn.
 """
 

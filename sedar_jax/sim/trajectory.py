@@ -371,8 +371,9 @@ def simulate_trajectory(
         limits: speed limits (default :class:`MotionLimits`).
         obstacles: optional bool[H, W] extra obstacles in map cells (furniture).
         space: a precomputed :func:`free_space` (then ``obstacles`` is ignored).
-        start_away_from: start in a region that does not contain this (x, y) and, when
-            the map allows, at least 5 m from it (a kidnapping's destination).
+        start_away_from: start in a region that does not contain this (x, y), is not
+            the largest region (the corridors) and, when the map allows, at least 5 m
+            from it (a kidnapping's destination).
         t0: first stamp, s; default 1.7e9 plus a random offset under a day.
         stamp_jitter_s: each stamp is off its nominal time by up to this much.
 
@@ -451,7 +452,12 @@ def _far_start(
     row, col = space.semantic_map.world_to_pixel(np.array([away[0]]), np.array([away[1]]))
     h, w = space.regions.shape
     here = int(space.regions[row[0], col[0]]) if 0 <= row[0] < h and 0 <= col[0] < w else 0
-    candidates = [r for r in range(1, space.num_regions + 1) if r != here] or [here]
+    # "Another room": not the one it was in and, where there is a choice, not the
+    # corridors (the largest region).
+    areas = np.bincount(space.regions.ravel(), minlength=space.num_regions + 1)
+    corridor = int(np.argmax(areas[1:])) + 1
+    candidates = [r for r in range(1, space.num_regions + 1) if r not in (here, corridor)]
+    candidates = candidates or [r for r in range(1, space.num_regions + 1) if r != here] or [here]
     best = None
     for _ in range(50):
         region = int(rng.choice(candidates))

@@ -39,6 +39,7 @@ from sedar_jax.pf.filter import (
     init_gaussian,
     init_global,
 )
+from sedar_jax.progress import Progress
 
 ROOM_INIT_STD = (2.0, 2.0, 2.0)  # the paper's room-level start: 2 m, 2 m, 2 rad
 
@@ -206,10 +207,47 @@ class Localiser:
         )
 
     def run(
-        self, key: jax.Array, state: FilterState, frames: FrameInput, params: FilterParams | None = None
+        self,
+        key: jax.Array,
+        state: FilterState,
+        frames: FrameInput,
+        params: FilterParams | None = None,
+        chunk: int | None = None,
+        progress: Progress | None = None,
     ) -> tuple[FilterState, StepInfo]:
-        """Run the compiled scan over ``frames``."""
-        return self._run(key, state, frames, self.fields, params if params is not None else self.params)
+        """Run the compiled scan over ``frames`` (one key per frame is split from ``key``).
+
+        With ``chunk``, the frames go through in fixed-size chunks (the last padded with
+        no-op frames, so one program serves every chunk) and ``progress`` advances after
+        each; the answer is identical to a single scan.
+        """
+        params = params if params is not None else self.params
+        num_frames = int(frames.odom_delta.shape[0])
+        keys = jax.random.split(key, num_frames)
+        if chunk is None or chunk >= num_frames:
+            final, infos = self._run(keys, state, frames, self.fields, params)
+            if progress is not None:
+                progress.advance(num_frames)
+            return final, infos
+        pad = (-num_frames) % chunk
+        num_columns = frames.label.shape[1]
+        padded = FrameInput(
+            jnp.concatenate([frames.odom_delta, jnp.zeros((pad, 3), jnp.float32)]),
+            jnp.concatenate([frames.label, jnp.zeros((pad, num_columns), frames.label.dtype)]),
+            jnp.concatenate([frames.range, jnp.full((pad, num_columns), jnp.nan, jnp.float32)]),
+            jnp.concatenate([frames.force_update, jnp.zeros(pad, bool)]),
+        )
+        if pad:
+            keys = jnp.concatenate([keys, jax.random.split(jax.random.fold_in(key, 1), pad)])
+        pieces = []
+        for start in range(0, num_frames + pad, chunk):
+            part = jax.tree.map(lambda a, s=start: a[s : s + chunk], padded)
+            state, infos = self._run(keys[start : start + chunk], state, part, self.fields, params)
+            pieces.append(infos)
+            if progress is not None:
+                progress.advance(min(chunk, num_frames - start))
+        stacked = jax.tree.map(lambda *xs: jnp.concatenate(xs)[:num_frames], *pieces)
+        return state, stacked
 
     def initial_state(
         self,
@@ -239,12 +277,14 @@ class Localiser:
         init: str = "global",
         init_pose: SequenceABC[float] | None = None,
         params: FilterParams | None = None,
+        chunk: int | None = None,
+        progress: Progress | None = None,
     ) -> RunResult:
         """Initialise and run on a whole :class:`~sedar_jax.io.sequence.Sequence`."""
         k_init, k_run = jax.random.split(key)
         state = self.initial_state(k_init, init, init_pose, sequence.groundtruth)
         frames = self.frames(sequence.odom, sequence.label, sequence.range)
-        final, infos = self.run(k_run, state, frames, params)
+        final, infos = self.run(k_run, state, frames, params, chunk=chunk, progress=progress)
         info = {name: np.asarray(value) for name, value in infos._asdict().items()}
         poses = info.pop("pose").astype(np.float64)
         cov = info.pop("covariance").astype(np.float64)

@@ -44,8 +44,9 @@ class MapFields(NamedTuple):
         slot_of_id: i32[256] class id -> slot in ``label_dist`` (-1: id 0 or unnamed).
         door_dist: f32[H, W] metres to the nearest door cell, uncapped (FAR_M if none).
         passable: bool[H, W] free or door cells: the motion prior's free space.
-        ray_dist: f32[H, W] cells (grid units) to the nearest ray-stopping cell
-            (wall, window, door or occupied), 0 on one: the sphere-tracing field.
+        ray_dist: f32[H, W] smallest distance in cells from any point of a cell to any
+            ray-stopping cell (wall, window, door or occupied); -1 on stopping cells.
+            The sphere-tracing field.
         free_cells: i32[M, 2] (row, col) of the cells global initialisation and
             recovery sample from (free cells inside the building).
     """
@@ -82,6 +83,23 @@ def distance_to(mask: np.ndarray, resolution: float) -> np.ndarray:
     return (ndimage.distance_transform_edt(~mask) * resolution).astype(np.float32)
 
 
+def ray_clearance(stop: np.ndarray) -> np.ndarray:
+    """f32[H, W]: smallest distance (cells) from any point of each cell to any stopping
+    cell, -1 on stopping cells.
+
+    The distance between two unit squares whose centres are (dx, dy) apart is
+    hypot(max(|dx| - 1, 0), max(|dy| - 1, 0)), which is the centre distance to the
+    nearest cell of the stopping set grown by one cell (3 x 3): so one exact EDT of the
+    grown set gives it.
+    """
+    if not stop.any():
+        return np.full(stop.shape, FAR_M, np.float32)
+    grown = ndimage.binary_dilation(stop, structure=np.ones((3, 3), bool))
+    clearance = ndimage.distance_transform_edt(~grown).astype(np.float32)
+    clearance[stop] = -1.0
+    return clearance
+
+
 def label_priors(semantic_map: SemanticMap) -> tuple[np.ndarray, np.ndarray]:
     """Cell counts i64[L] and priors f64[L] of the map's classes, in ``classes`` order."""
     counts = np.array([(semantic_map.labels == cid).sum() for cid in semantic_map.classes], np.int64)
@@ -91,19 +109,30 @@ def label_priors(semantic_map: SemanticMap) -> tuple[np.ndarray, np.ndarray]:
 
 
 def interior_free_mask(semantic_map: SemanticMap) -> tuple[np.ndarray, str]:
-    """Free cells not 4-connected to the map border: the inside of the building.
+    """The free cells inside the building, where global initialisation spreads particles.
 
-    Real floorplans have free space around their outer walls; spreading a global
-    initialisation there wastes particles on poses the robot cannot have. Falls back to
-    every free cell (and says so) when no free component avoids the border.
+    Real floorplans have free space around their outer walls, reachable through the
+    entrance doors; spreading particles there wastes them on poses the robot cannot
+    have. With door cells treated as closed, the inside is every free component that
+    does not touch the map border (plus the door cells next to it). Plain laser maps
+    have no such enclosure (free space runs to the border, unknown around it); when the
+    enclosed part is under a tenth of the free space, the largest connected free region
+    is used instead. Returns the mask and a sentence saying which rule applied.
     """
     free = semantic_map.occupancy == FREE
-    components, _ = ndimage.label(free)
-    border = np.unique(np.concatenate([components[0], components[-1], components[:, 0], components[:, -1]]))
-    interior = free & ~np.isin(components, border)
-    if interior.any():
-        return interior, "free cells not connected to the map border"
-    return free, "all free cells (no free region is enclosed by the map)"
+    door = semantic_map.mask("door") & free
+    closed, _ = ndimage.label(free & ~door)
+    border = np.unique(np.concatenate([closed[0], closed[-1], closed[:, 0], closed[:, -1]]))
+    inside = (closed > 0) & ~np.isin(closed, border)
+    inside |= door & ndimage.binary_dilation(inside)
+    if inside.sum() >= 0.1 * free.sum():
+        return inside, "free cells enclosed by the building (doors closed, not connected to the map border)"
+    components, count = ndimage.label(free)
+    if count == 0:
+        return free, "all free cells"
+    sizes = np.bincount(components.ravel())[1:]
+    largest = components == (int(np.argmax(sizes)) + 1)
+    return largest, "the largest connected free region (no enclosed building found)"
 
 
 def build_fields(
@@ -140,7 +169,7 @@ def build_fields(
     stop = occupied.copy()
     for name in RAY_STOP_CLASSES:
         stop |= semantic_map.mask(name)
-    ray_dist = distance_to(stop, 1.0) if stop.any() else np.full(shape, FAR_M, np.float32)
+    ray_dist = ray_clearance(stop)
 
     if init_region is not None:
         if init_region.shape != shape or init_region.dtype != bool:

@@ -2,23 +2,28 @@
 
 AMCL clusters its kd-tree leaves and publishes the heaviest cluster's mean; the mean of
 a multimodal cloud (two rooms at once) would sit in a wall between them. The jit-
-friendly equivalent here: draw a few candidate centres in proportion to weight
-(deterministic systematic queries), measure the exact weight mass within
-``radius`` of each, start at the heaviest and run a few mean-shift iterations with a
-flat disc kernel. The cluster is every particle within ``radius`` of the final centre;
-its weight is that mass. Zero-weight (inactive) particles never contribute.
+friendly equivalent here, O(N):
+
+1. histogram the weights on a grid of ``radius``-sized square bins (hashed into a
+   fixed table, so its size does not depend on the map);
+2. start at the particle whose 3 x 3 bin neighbourhood holds the most weight;
+3. a few mean-shift iterations with a flat disc kernel of ``radius``.
+
+The cluster is every particle within ``radius`` of the final centre; its weight is
+that mass. Zero-weight (inactive) particles never contribute.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
 from sedar_jax.pf.geometry import wrap_angle
 
-NUM_CANDIDATES = 64
+HASH_BITS = 16
 MEAN_SHIFT_ITERATIONS = 4
 
 
@@ -36,12 +41,22 @@ class Estimate(NamedTuple):
     weight: Array
 
 
-def _candidates(log_w: Array) -> Array:
-    cdf = jnp.cumsum(jnp.exp(log_w))
-    cdf = cdf / cdf[-1]
-    queries = (0.5 + jnp.arange(NUM_CANDIDATES)) / NUM_CANDIDATES
-    queries = jnp.minimum(queries, jnp.nextafter(cdf[-1], jnp.float32(0.0)))
-    return jnp.searchsorted(cdf, queries, side="right")
+def _slot(ix: Array, iy: Array) -> Array:
+    h = (ix.astype(jnp.uint32) * jnp.uint32(73856093)) ^ (iy.astype(jnp.uint32) * jnp.uint32(19349663))
+    return (h & jnp.uint32((1 << HASH_BITS) - 1)).astype(jnp.int32)
+
+
+def _seed(xy: Array, w: Array, radius: float) -> Array:
+    """f32[2]: the particle position with the heaviest 3 x 3 bin neighbourhood."""
+    ix = jnp.floor(xy[:, 0] / radius).astype(jnp.int32)
+    iy = jnp.floor(xy[:, 1] / radius).astype(jnp.int32)
+    mass = jax.ops.segment_sum(w, _slot(ix, iy), num_segments=1 << HASH_BITS)
+    around = jnp.zeros_like(w)
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            around = around + mass[_slot(ix + dx, iy + dy)]
+    # Only weighted particles may seed (inactive slots sit anywhere).
+    return xy[jnp.argmax(jnp.where(w > 0, around, -1.0))]
 
 
 def best_cluster(poses: Array, log_w: Array, radius: float) -> Estimate:
@@ -58,13 +73,10 @@ def best_cluster(poses: Array, log_w: Array, radius: float) -> Estimate:
     w = jnp.exp(log_w)
     xy = poses[:, :2]
     r2 = radius * radius
-    centres = xy[_candidates(log_w)]
-    d2 = jnp.sum((centres[:, None, :] - xy[None, :, :]) ** 2, axis=-1)
-    mass = jnp.sum(jnp.where(d2 <= r2, w[None, :], 0.0), axis=1)
-    centre = centres[jnp.argmax(mass)]
+    centre = _seed(xy, w, radius)
 
     def member_weights(c: Array) -> Array:
-        return jnp.where(jnp.sum((xy - c) ** 2, axis=1) <= r2, w, 0.0)
+        return jnp.where(jnp.sum((xy - c[None, :]) ** 2, axis=1) <= r2, w, 0.0)
 
     for _ in range(MEAN_SHIFT_ITERATIONS):
         wm = member_weights(centre)
@@ -75,12 +87,12 @@ def best_cluster(poses: Array, log_w: Array, radius: float) -> Estimate:
     wm = member_weights(centre)
     total = jnp.sum(wm)
     # Fall back to the whole cloud if the disc is empty (cannot happen with a centre
-    # drawn from the cloud, but keeps the estimate finite by construction).
+    # taken from a weighted particle, but keeps the estimate finite by construction).
     wm = jnp.where(total > 0, wm, w)
     total = jnp.sum(wm)
     wn = wm / total
     mean_xy = jnp.sum(wn[:, None] * xy, axis=0)
     mean_theta = jnp.arctan2(jnp.sum(wn * jnp.sin(poses[:, 2])), jnp.sum(wn * jnp.cos(poses[:, 2])))
-    dev = jnp.concatenate([xy - mean_xy, wrap_angle(poses[:, 2:3] - mean_theta)], axis=1)
+    dev = jnp.concatenate([xy - mean_xy[None, :], wrap_angle(poses[:, 2:3] - mean_theta)], axis=1)
     cov = (wn[:, None] * dev).T @ dev
     return Estimate(jnp.concatenate([mean_xy, mean_theta[None]]), cov, total / jnp.sum(w))

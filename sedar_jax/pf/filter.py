@@ -33,7 +33,7 @@ from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
 from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path
 from sedar_jax.pf.resample import RESAMPLERS, effective_sample_size, normalise_log_weights
-from sedar_jax.pf.sensors import Scan, count_terms, log_likelihood
+from sedar_jax.pf.sensors import Scan, count_terms, log_likelihoods
 
 
 class FilterState(NamedTuple):
@@ -100,6 +100,8 @@ class StepInfo(NamedTuple):
         no_terms: bool[] an update ran with no beam carrying a term (odometry only).
         inject_prob: f32[] augmented-MCL injection probability used in resampling.
         log_mean_likelihood: f32[] log of the weighted mean likelihood (model evidence).
+        rays_unfinished: i32[] rays (``rays`` mode) that ran out of step budget and
+            scored as misses.
     """
 
     pose: Array
@@ -115,6 +117,7 @@ class StepInfo(NamedTuple):
     no_terms: Array
     inject_prob: Array
     log_mean_likelihood: Array
+    rays_unfinished: Array
 
 
 def _active_mask(capacity: int, num_active: Array) -> Array:
@@ -207,8 +210,9 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
     def motion_and_prior(
         key: Array, state: FilterState, delta: Array, fields: MapFields, params: FilterParams
     ) -> tuple[Array, Array]:
-        keys = jax.random.split(key, capacity)
-        moved = jax.vmap(sample_motion, in_axes=(0, 0, None, None))(keys, state.pose, delta, params.alphas)
+        # One draw for the whole cloud: per-particle key splitting costs more than the model.
+        noise = jax.random.normal(key, (capacity, 3))
+        moved = jax.vmap(sample_motion, in_axes=(0, 0, None, None))(noise, state.pose, delta, params.alphas)
         if not config.use_ghost_prior:
             return moved, jnp.zeros(capacity)
         if config.ghost_along_path:
@@ -227,9 +231,13 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         k_pick, k_inject, k_free, k_perm = jax.random.split(key, 4)
         picked = pose[resampler(k_pick, log_w, capacity)]
         inject = jax.random.uniform(k_inject, (capacity,)) < inject_prob
-        picked = jnp.where(inject[:, None], sample_free_poses(k_free, fields, capacity), picked)
+        picked = jax.lax.cond(
+            inject_prob > 0,
+            lambda: jnp.where(inject[:, None], sample_free_poses(k_free, fields, capacity), picked),
+            lambda: picked,
+        )
         if config.kld:
-            picked = picked[jax.random.permutation(k_perm, capacity)]
+            picked = kld.shuffle(k_perm, picked)
             num_active = kld.adaptive_count(picked, params.pf_err, params.pf_z, config.min_particles)
         else:
             num_active = jnp.int32(capacity)
@@ -243,9 +251,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         k_motion, k_resample = jax.random.split(key)
         active = _active_mask(capacity, state.num_active)
         moved, log_prior = motion_and_prior(k_motion, state, acc, fields, params)
-        log_lik = jax.vmap(log_likelihood, in_axes=(None, None, 0, None, None))(
-            fields, params, moved, scan, config
-        )
+        log_lik, rays_unfinished = log_likelihoods(fields, params, moved, scan, config)
         log_lik = jnp.where(jnp.isnan(log_lik), -jnp.inf, log_lik)
         log_w_unnorm = state.log_weight + log_prior + log_lik
         log_w, fell_back = normalise_log_weights(log_w_unnorm, active)
@@ -288,14 +294,21 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
             covariance=est.covariance,
             cluster_weight=est.weight,
         )
-        extra = (do_resample, ess, fell_back, inject_prob, log_w_avg)
+        extra = (do_resample, ess, fell_back, inject_prob, log_w_avg, rays_unfinished)
         return new_state, extra
 
     def skip(
         key: Array, state: FilterState, acc: Array, scan: Scan, fields: MapFields, params: FilterParams
     ) -> tuple[FilterState, tuple]:
         ess = effective_sample_size(state.log_weight)
-        extra = (jnp.zeros((), bool), ess, jnp.zeros((), bool), jnp.float32(0.0), jnp.float32(jnp.nan))
+        extra = (
+            jnp.zeros((), bool),
+            ess,
+            jnp.zeros((), bool),
+            jnp.float32(0.0),
+            jnp.float32(jnp.nan),
+            jnp.int32(0),
+        )
         return state._replace(odom_since_update=acc), extra
 
     def step(
@@ -316,7 +329,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
             range=frame.range[indices].astype(jnp.float32),
         )
         do_update = frame.force_update | _gated(acc, params)
-        new_state, (resampled, ess, fell_back, inject_prob, log_avg) = jax.lax.cond(
+        new_state, (resampled, ess, fell_back, inject_prob, log_avg, unfinished) = jax.lax.cond(
             do_update, update, skip, key, state, acc, scan, fields, params
         )
         cov = new_state.covariance
@@ -341,6 +354,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
             no_terms=no_terms,
             inject_prob=inject_prob,
             log_mean_likelihood=log_avg,
+            rays_unfinished=unfinished,
         )
         return new_state, info
 
@@ -348,16 +362,17 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
 
 
 def build_run(config: FilterConfig, bearing: Array) -> Callable:
-    """Make ``run(key, state, frames, fields, params) -> (final_state, infos)``: the whole
-    sequence as one ``lax.scan`` (infos stacked over T; no T x N clouds are kept)."""
+    """Make ``run(keys, state, frames, fields, params) -> (final_state, infos)``: a run of
+    frames as one ``lax.scan`` (infos stacked over T; no T x N clouds are kept).
+
+    ``keys`` holds one PRNG key per frame, so a sequence cut into chunks (for progress
+    reports) gives the same answer as one scan over it.
+    """
     step = build_step(config, bearing)
 
     def run(
-        key: Array, state: FilterState, frames: FrameInput, fields: MapFields, params: FilterParams
+        keys: Array, state: FilterState, frames: FrameInput, fields: MapFields, params: FilterParams
     ) -> tuple[FilterState, StepInfo]:
-        num_frames = frames.odom_delta.shape[0]
-        keys = jax.random.split(key, num_frames)
-
         def body(carry: FilterState, xs: tuple[Array, FrameInput]) -> tuple[FilterState, StepInfo]:
             k, frame = xs
             return step(k, carry, frame, fields, params)

@@ -2,10 +2,16 @@
 
 AMCL draws particles one at a time and stops once the count exceeds the KLD bound for
 the number k of occupied histogram bins (0.5 m x 0.5 m x 10 deg). Here the whole
-capacity is drawn at once, in a random order; for every prefix length n the number of
-distinct bins among the first n particles is counted (sort + first-occurrence mask),
-and the active count is the first n that exceeds the bound ``kld_bound(k(n))``, clamped
-to [min_particles, capacity]. The random order makes every prefix an unbiased subsample.
+capacity is drawn at once and put in a shuffled order (:func:`shuffle`); for every
+prefix length n the number of distinct bins among the first n particles is counted
+(first occurrences in a hashed bin table), and the active count is the first n that
+exceeds the bound ``kld_bound(k(n))``, clamped to [min_particles, capacity].
+
+The shuffle is a random rotation of a fixed stride permutation (stride coprime with
+the capacity, near the golden ratio): every particle has the same chance n / N of
+landing in the first n, and a prefix is spread evenly over the resampled set. It costs
+a gather, where a true random permutation costs a sort. Hash collisions between bins
+can only merge bins (undercount k); with 2^20 slots they are rare below ~10^5 bins.
 
 Two AMCL quirks, deliberately: ``pf_z`` is used directly as the normal quantile (nav2's
 default 0.99 in that role); and one fix: when all particles share one bin (k <= 1)
@@ -15,6 +21,9 @@ sure, so here it returns the minimum.
 
 from __future__ import annotations
 
+import math
+
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -30,6 +39,31 @@ def kld_bound(num_bins: Array, pf_err: Array, pf_z: Array) -> Array:
     return jnp.ceil(k / (2.0 * pf_err) * x * x * x)
 
 
+HASH_BITS = 20
+
+
+def shuffle(key: Array, poses: Array) -> Array:
+    """Reorder ``poses`` f32[N, ...] by a randomly rotated stride permutation."""
+    n = poses.shape[0]
+    stride = _coprime_stride(n)
+    offset = jax.random.randint(key, (), 0, n)
+    order = (offset + jnp.arange(n, dtype=jnp.int32) * stride) % n
+    return poses[order]
+
+
+def _coprime_stride(n: int) -> int:
+    stride = max(1, int(n * 0.6180339887))
+    while math.gcd(stride, n) != 1:
+        stride += 1
+    return stride
+
+
+def _hash(ix: Array, iy: Array, it: Array) -> Array:
+    h = (ix.astype(jnp.uint32) * jnp.uint32(73856093)) ^ (iy.astype(jnp.uint32) * jnp.uint32(19349663))
+    h = h ^ (it.astype(jnp.uint32) * jnp.uint32(83492791))
+    return (h & jnp.uint32((1 << HASH_BITS) - 1)).astype(jnp.int32)
+
+
 def bin_keys(poses: Array) -> tuple[Array, Array, Array]:
     """Integer histogram bin (ix, iy, itheta) of each pose f32[N, 3]."""
     ix = jnp.floor(poses[:, 0] / BIN_XY_M).astype(jnp.int32)
@@ -41,13 +75,10 @@ def bin_keys(poses: Array) -> tuple[Array, Array, Array]:
 def distinct_bins_prefix(poses: Array) -> Array:
     """i32[N]: number of distinct bins among the first n+1 poses, for every n."""
     n = poses.shape[0]
-    ix, iy, it = bin_keys(poses)
-    order = jnp.lexsort((jnp.arange(n), it, iy, ix))
-    sx, sy, st = ix[order], iy[order], it[order]
-    new_bin = jnp.concatenate(
-        [jnp.ones(1, bool), (sx[1:] != sx[:-1]) | (sy[1:] != sy[:-1]) | (st[1:] != st[:-1])]
-    )
-    first_occurrence = jnp.zeros(n, bool).at[order].set(new_bin)
+    slot = _hash(*bin_keys(poses))
+    position = jnp.arange(n, dtype=jnp.int32)
+    first_seen = jnp.full(1 << HASH_BITS, n, jnp.int32).at[slot].min(position)
+    first_occurrence = first_seen[slot] == position
     return jnp.cumsum(first_occurrence.astype(jnp.int32))
 
 

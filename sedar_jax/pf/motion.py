@@ -31,11 +31,11 @@ def _fold_rotation(rot: Array) -> Array:
     return jnp.minimum(jnp.abs(wrap_angle(rot)), jnp.abs(wrap_angle(rot - jnp.pi)))
 
 
-def sample_differential(key: Array, pose: Array, delta: Array, alphas: Array) -> Array:
+def sample_differential(noise: Array, pose: Array, delta: Array, alphas: Array) -> Array:
     """One sample of the differential-drive odometry model.
 
     Args:
-        key: PRNG key.
+        noise: f32[3] standard-normal draws (rot1, trans, rot2) for this particle.
         pose: f32[3] particle pose before the motion (map frame).
         delta: f32[3] motion (dx, dy, dtheta) in the base frame at the previous update.
         alphas: f32[5] alpha1..alpha5 (alpha5 unused here).
@@ -52,7 +52,7 @@ def sample_differential(key: Array, pose: Array, delta: Array, alphas: Array) ->
     std_rot1 = jnp.sqrt(a1 * rot1_noise**2 + a2 * trans**2)
     std_trans = jnp.sqrt(a3 * trans**2 + a4 * rot1_noise**2 + a4 * rot2_noise**2)
     std_rot2 = jnp.sqrt(a1 * rot2_noise**2 + a2 * trans**2)
-    n = jax.random.normal(key, (3,))
+    n = noise
     rot1_hat = wrap_angle(rot1 - std_rot1 * n[0])
     trans_hat = trans - std_trans * n[1]
     rot2_hat = wrap_angle(rot2 - std_rot2 * n[2])
@@ -66,7 +66,7 @@ def sample_differential(key: Array, pose: Array, delta: Array, alphas: Array) ->
     )
 
 
-def sample_omni(key: Array, pose: Array, delta: Array, alphas: Array) -> Array:
+def sample_omni(noise: Array, pose: Array, delta: Array, alphas: Array) -> Array:
     """One sample of nav2's omnidirectional odometry model (alpha5: strafe noise).
 
     Args and returns as :func:`sample_differential`.
@@ -77,7 +77,7 @@ def sample_omni(key: Array, pose: Array, delta: Array, alphas: Array) -> Array:
     std_trans = jnp.sqrt(a3 * trans**2 + a1 * rot**2)
     std_rot = jnp.sqrt(a4 * rot**2 + a2 * trans**2)
     std_strafe = jnp.sqrt(a1 * rot**2 + a5 * trans**2)
-    n = jax.random.normal(key, (3,))
+    n = noise
     bearing = jnp.arctan2(delta[1], delta[0]) + pose[2]
     trans_hat = trans + std_trans * n[0]
     rot_hat = rot + std_rot * n[1]

@@ -33,7 +33,6 @@ from jax import Array
 from sedar_jax.config import FilterConfig, FilterParams
 from sedar_jax.fields import MapFields
 from sedar_jax.pf.geometry import compose, lookup, world_to_cell, world_to_map_frame
-from sedar_jax.pf.raycast import cast_ray
 
 
 class Scan(NamedTuple):
@@ -150,22 +149,56 @@ def beams_range_combined(
     return jnp.where(has_label, mixed, p_range), has_range
 
 
-def beams_rays(
-    fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan, config: FilterConfig
-) -> tuple[Array, Array]:
-    """Range-less semantic raycasting: the observed label scored at the first hit."""
-    slot, has_label = _label_slots(fields, scan)
+def ray_origins(fields: MapFields, params: FilterParams, pose: Array, scan: Scan) -> tuple[Array, ...]:
+    """Map-frame origin and directions (cells) of one particle's K rays."""
+    sensor_pose = compose(pose, params.sensor_offset)
     dx, dy = _beam_directions(sensor_pose, scan)
     u0, v0 = world_to_map_frame(fields, sensor_pose[0], sensor_pose[1])
     cy, sy = jnp.cos(fields.origin[2]), jnp.sin(fields.origin[2])
-    dir_u, dir_v = cy * dx + sy * dy, -sy * dx + cy * dy
-    max_cells = params.ray_max_range / fields.resolution
-    cast = jax.vmap(cast_ray, in_axes=(None, None, None, 0, 0, None, None))
-    _, row, col, hit = cast(fields, u0, v0, dir_u, dir_v, max_cells, config.ray_max_steps)
-    d = _label_distance(fields, slot, row, col, hit, params.max_dist)
+    num = dx.shape[0]
+    return jnp.full(num, u0), jnp.full(num, v0), cy * dx + sy * dy, -sy * dx + cy * dy
+
+
+def score_ray_hits(
+    fields: MapFields, params: FilterParams, scan: Scan, flat_index: Array, hit: Array
+) -> tuple[Array, Array]:
+    """Per-beam likelihood of one particle's K ray hits (the observed label's field at
+    the hit cell; the capped worst value for a miss) and validity (has a label)."""
+    slot, has_label = _label_slots(fields, scan)
+    num_cells = fields.occ_dist.size
+    d = fields.label_dist.reshape(-1)[slot * num_cells + flat_index]
+    d = jnp.minimum(jnp.where(hit, d, params.max_dist), params.max_dist)
     sigma = label_sigmas(fields, params)[slot]
     p = params.z_hit * _gauss(d, sigma) + params.z_rand / params.range_max
     return p, has_label
+
+
+def rays_log_likelihoods(
+    fields: MapFields, params: FilterParams, poses: Array, scan: Scan, config: FilterConfig
+) -> tuple[Array, Array]:
+    """``rays`` mode for a batch: f32[N] log likelihoods and the unfinished-ray count.
+
+    The per-particle parts (ray set-up, scoring) are vmapped; the march in between runs
+    over all N * K rays at once so that it can compact unfinished rays between stages.
+    """
+    from sedar_jax.pf.raycast import cast_rays, default_stages
+
+    u0, v0, du, dv = jax.vmap(ray_origins, in_axes=(None, None, 0, None))(fields, params, poses, scan)
+    shape = u0.shape
+    hits = cast_rays(
+        fields,
+        u0.reshape(-1),
+        v0.reshape(-1),
+        du.reshape(-1),
+        dv.reshape(-1),
+        params.ray_max_range / fields.resolution,
+        default_stages(config.ray_max_steps),
+    )
+    p, valid = jax.vmap(score_ray_hits, in_axes=(None, None, None, 0, 0))(
+        fields, params, scan, hits.flat_index.reshape(shape), hits.hit.reshape(shape)
+    )
+    log_lik = jax.vmap(aggregate, in_axes=(0, 0, None))(p, valid, config.beam_aggregation)
+    return log_lik, hits.num_unfinished
 
 
 BeamModel = Callable[[MapFields, FilterParams, Array, Scan, FilterConfig], tuple[Array, Array]]
@@ -173,8 +206,8 @@ SENSOR_MODELS: dict[str, BeamModel] = {
     "amcl": beams_amcl,
     "range-label": beams_range_label,
     "range-combined": beams_range_combined,
-    "rays": beams_rays,
 }
+"""Range modes, one particle each; ``rays`` is batched (see :func:`rays_log_likelihoods`)."""
 
 
 def get_sensor_model(mode: str) -> BeamModel:
@@ -182,7 +215,8 @@ def get_sensor_model(mode: str) -> BeamModel:
     try:
         return SENSOR_MODELS[mode]
     except KeyError:
-        raise ValueError(f"unknown sensor mode {mode!r}; valid modes: {', '.join(SENSOR_MODELS)}") from None
+        valid = ", ".join([*SENSOR_MODELS, "rays"])
+        raise ValueError(f"unknown range sensor mode {mode!r}; valid modes: {valid}") from None
 
 
 def aggregate(p: Array, valid: Array, how: str) -> Array:
@@ -196,10 +230,24 @@ def aggregate(p: Array, valid: Array, how: str) -> Array:
 def log_likelihood(
     fields: MapFields, params: FilterParams, pose: Array, scan: Scan, config: FilterConfig
 ) -> Array:
-    """Log likelihood f32[] of ``scan`` for one particle ``pose`` (base, map frame)."""
+    """Log likelihood f32[] of ``scan`` for one particle ``pose`` (base, map frame) in a
+    range mode (``amcl``, ``range-label``, ``range-combined``)."""
     sensor_pose = compose(pose, params.sensor_offset)
     p, valid = get_sensor_model(config.mode)(fields, params, sensor_pose, scan, config)
     return aggregate(p, valid, config.beam_aggregation)
+
+
+def log_likelihoods(
+    fields: MapFields, params: FilterParams, poses: Array, scan: Scan, config: FilterConfig
+) -> tuple[Array, Array]:
+    """f32[N] log likelihoods of ``scan`` for particles ``poses`` f32[N, 3], and the
+    number of rays that ran out of steps (always 0 in range modes)."""
+    if config.mode == "rays":
+        return rays_log_likelihoods(fields, params, poses, scan, config)
+    log_lik = jax.vmap(log_likelihood, in_axes=(None, None, 0, None, None))(
+        fields, params, poses, scan, config
+    )
+    return log_lik, jnp.int32(0)
 
 
 def count_terms(fields: MapFields, params: FilterParams, scan: Scan, mode: str) -> Array:

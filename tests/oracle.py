@@ -116,7 +116,8 @@ class OracleFields:
         door_dist: metres to the nearest door cell (FAR if none).
         passable: free or door.
         stop: ray-stopping cells (occupied, or labelled wall / window / door).
-        ray_dist: cells (grid units) to the nearest stopping cell.
+        ray_dist: cells: the smallest distance from any point of a cell to any point of
+            a stopping cell (the sphere-tracing clearance), -1 on stopping cells.
     """
 
     occ_dist: np.ndarray
@@ -128,6 +129,29 @@ class OracleFields:
     passable: np.ndarray
     stop: np.ndarray
     ray_dist: np.ndarray
+
+
+def brute_clearance(stop: np.ndarray) -> np.ndarray:
+    """For each cell, the min over all stopping cells of the gap between the two unit
+    squares (0 when they touch, even at a corner); -1 on stopping cells, FAR if none.
+
+    Two unit squares whose centres are (dr, dc) apart are separated by
+    max(|dr| - 1, 0) rows and max(|dc| - 1, 0) columns of empty space.
+    """
+    height, width = stop.shape
+    out = np.full((height, width), FAR)
+    targets = np.argwhere(stop)
+    if len(targets) == 0:
+        return out
+    for r in range(height):
+        for c in range(width):
+            if stop[r, c]:
+                out[r, c] = -1.0
+                continue
+            gap_r = np.maximum(np.abs(targets[:, 0] - r) - 1, 0)
+            gap_c = np.maximum(np.abs(targets[:, 1] - c) - 1, 0)
+            out[r, c] = np.sqrt(np.min(gap_r**2 + gap_c**2))
+    return out
 
 
 def class_mask(semantic_map: SemanticMap, name: str) -> np.ndarray:
@@ -159,7 +183,7 @@ def oracle_fields(semantic_map: SemanticMap) -> OracleFields:
         door_dist=brute_distance(door, res),
         passable=(semantic_map.occupancy == FREE) | door,
         stop=stop,
-        ray_dist=brute_distance(stop, 1.0),
+        ray_dist=brute_clearance(stop),
     )
 
 

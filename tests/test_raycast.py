@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 import tiny_maps
 from jax import Array
-from oracle import RayResult, map_metres_to_world, oracle_fields, world_ray
+from oracle import RayResult, map_metres_to_world, oracle_fields, world_ray, world_to_map_metres
 
 from sedar_jax.config import Settings
 from sedar_jax.fields import MapFields, build_fields
 from sedar_jax.io.maps import FREE, SemanticMap
 from sedar_jax.pf import geometry
-from sedar_jax.pf.raycast import cast_ray
+from sedar_jax.pf.raycast import RayHits, cast_rays, default_stages
 
 NUM_RAYS = 6000  # one shape for every call: each map compiles once per step budget
 DEFAULT_STEPS = Settings().ray_max_steps
@@ -33,15 +33,18 @@ BUDGET_MIN = 0.995
 
 
 def _cast_world(
-    fields: MapFields, x: Array, y: Array, angle: Array, max_range_m: Array, num_steps: int
-) -> tuple[Array, Array, Array, Array]:
-    """One world-frame ray (position m, heading rad) through the engine's frame maths."""
+    fields: MapFields, x: Array, y: Array, angle: Array, max_range_m: Array, stages: tuple
+) -> RayHits:
+    """World-frame rays (positions m, headings rad) through the engine's frame maths."""
     u0, v0 = geometry.world_to_map_frame(fields, x, y)
     a = angle - fields.origin[2]
-    return cast_ray(fields, u0, v0, jnp.cos(a), jnp.sin(a), max_range_m / fields.resolution, num_steps)
+    return cast_rays(fields, u0, v0, jnp.cos(a), jnp.sin(a), max_range_m / fields.resolution, stages)
 
 
-cast_world = jax.jit(jax.vmap(_cast_world, in_axes=(None, 0, 0, 0, None, None)), static_argnums=5)
+cast_world = jax.jit(_cast_world, static_argnums=5)
+DEFAULT_STAGES = default_stages(DEFAULT_STEPS)
+SINGLE_STAGE = ((DEFAULT_STEPS, 1.0),)  # every ray gets the whole budget (no buffers)
+LARGE_BUDGET = ((1024, 1.0),)
 
 
 class Batch:
@@ -54,7 +57,7 @@ class Batch:
         hi: float,
         max_range_m: float,
         seed: int,
-        steps: tuple[int, ...] = (DEFAULT_STEPS,),
+        steps: tuple[tuple, ...] = (DEFAULT_STAGES,),
         free_only: bool = False,
     ) -> None:
         self.map = semantic_map
@@ -84,24 +87,39 @@ class Batch:
         self.dist = np.array([r.distance for r in self.ref])
         self.gap = np.array([r.min_tie_gap for r in self.ref])
 
-    def cast(self, xy: np.ndarray, angle: np.ndarray, steps: int) -> dict[str, np.ndarray]:
-        t, row, col, hit = cast_world(
+    def cast(self, xy: np.ndarray, angle: np.ndarray, stages: tuple) -> dict[str, np.ndarray]:
+        hits = cast_world(
             self.fields,
             jnp.asarray(xy[:, 0]),
             jnp.asarray(xy[:, 1]),
             jnp.asarray(angle),
             jnp.float32(self.max_range_m),
-            steps,
+            stages,
         )
-        row, col = np.asarray(row), np.asarray(col)
-        inside = (row >= 0) & (row < self.map.height) & (col >= 0) & (col < self.map.width)
-        return {"t": np.asarray(t), "row": row, "col": col, "hit": np.asarray(hit), "inside": inside}
+        width = self.map.width
+        flat = np.asarray(hits.flat_index)
+        t = np.asarray(hits.distance)
+        # where the ray ended, from its own origin, direction and distance (for misses)
+        u0 = (
+            np.array([world_to_map_metres(self.map, float(a), float(b)) for a, b in xy]) / self.map.resolution
+        )
+        a = angle.astype(np.float64) - self.map.origin[2]
+        u_end, v_end = u0[:, 0] + t * np.cos(a), u0[:, 1] + t * np.sin(a)
+        inside = (u_end >= 0) & (u_end < width) & (v_end >= 0) & (v_end < self.map.height)
+        return {
+            "t": t,
+            "row": flat // width,
+            "col": flat % width,
+            "hit": np.asarray(hits.hit),
+            "inside": inside,
+            "num_unfinished": int(hits.num_unfinished),
+        }
 
-    def same_hit(self, steps: int = DEFAULT_STEPS) -> np.ndarray:
+    def same_hit(self, steps: tuple = DEFAULT_STAGES) -> np.ndarray:
         e = self.engine[steps]
         return (self.kind == "hit") & e["hit"] & (e["row"] == self.row) & (e["col"] == self.col)
 
-    def unfinished(self, steps: int) -> np.ndarray:
+    def unfinished(self, steps: tuple) -> np.ndarray:
         """Rays still marching after ``steps``: no hit, inside the map, within range."""
         e = self.engine[steps]
         return ~e["hit"] & e["inside"] & (e["t"] <= self.max_cells)
@@ -128,7 +146,13 @@ def batches() -> dict[str, Batch]:
 def corridor() -> Batch:
     semantic_map = tiny_maps.corridor_with_rooms()
     return Batch(
-        semantic_map, 0.0, 1.0, Settings().ray_max_range, 3, steps=(DEFAULT_STEPS, 1024), free_only=True
+        semantic_map,
+        0.0,
+        1.0,
+        Settings().ray_max_range,
+        3,
+        steps=(DEFAULT_STAGES, SINGLE_STAGE, LARGE_BUDGET),
+        free_only=True,
     )
 
 
@@ -145,7 +169,7 @@ def test_hits_land_in_the_same_cell(batches: dict[str, Batch], record_property) 
         bad = np.nonzero(hits & ~same)[0]
         assert np.all(b.gap[bad] < CORNER_GAP), [(i, b.ref[i], b.gap[i]) for i in bad]
         # the reported distance is the entry distance of the stopping cell (+ the nudge)
-        e = b.engine[DEFAULT_STEPS]
+        e = b.engine[DEFAULT_STAGES]
         np.testing.assert_allclose(e["t"][same], b.dist[same], atol=2e-3 + 1e-5 * b.max_cells)
     rate = total_same / total_hits
     record_property("hit_match_rate", rate)
@@ -156,7 +180,7 @@ def test_hits_land_in_the_same_cell(batches: dict[str, Batch], record_property) 
 
 def test_misses_agree(batches: dict[str, Batch]) -> None:
     for name, b in batches.items():
-        e = b.engine[DEFAULT_STEPS]
+        e = b.engine[DEFAULT_STAGES]
         explained = b.gap < CORNER_GAP
         left = b.kind == "left"
         out_of_range = b.kind == "range"
@@ -187,7 +211,7 @@ def test_rays_starting_inside_a_wall_hit_immediately(batches: dict[str, Batch]) 
     v = (b.map.height - 1 - rows[pick] + dv) * res
     xy = np.array([map_metres_to_world(b.map, a, c) for a, c in zip(u, v, strict=True)], np.float32)
     angle = rng.uniform(-math.pi, math.pi, NUM_RAYS).astype(np.float32)
-    e = b.cast(xy, angle, DEFAULT_STEPS)
+    e = b.cast(xy, angle, DEFAULT_STAGES)
     assert np.all(e["hit"])
     assert np.all(e["t"] == 0.0)
     np.testing.assert_array_equal(e["row"], rows[pick])
@@ -196,37 +220,49 @@ def test_rays_starting_inside_a_wall_hit_immediately(batches: dict[str, Batch]) 
 
 def test_default_step_budget_suffices_on_corridor(corridor: Batch, record_property) -> None:
     b = corridor
-    unfinished = b.unfinished(DEFAULT_STEPS)
-    assert not b.unfinished(1024).any()
-    share = 1.0 - unfinished.mean()
-    record_property("budget_ok_share", share)
-    record_property("budget_unfinished", int(unfinished.sum()))
+    assert not b.unfinished(LARGE_BUDGET).any()
+    # rays that need more than the budget when every ray may take all of it
+    over_budget = b.unfinished(SINGLE_STAGE)
+    # the engine's staged march: rays out of steps or out of a stage's buffer
+    staged = b.unfinished(DEFAULT_STAGES)
+    assert b.engine[DEFAULT_STAGES]["num_unfinished"] == int(staged.sum())
+    assert b.engine[SINGLE_STAGE]["num_unfinished"] == int(over_budget.sum())
+    share_budget = 1.0 - over_budget.mean()
+    share_staged = 1.0 - staged.mean()
+    record_property("rays_over_budget", int(over_budget.sum()))
+    record_property("rays_unfinished_staged", int(staged.sum()))
     print(
-        f"corridor_with_rooms: {unfinished.sum()}/{NUM_RAYS} rays need more than {DEFAULT_STEPS} steps "
-        f"({share:.5f} finish within the budget)"
+        f"corridor_with_rooms: {over_budget.sum()}/{NUM_RAYS} rays need more than {DEFAULT_STEPS} steps "
+        f"({share_budget:.5f} finish within it); staged {DEFAULT_STAGES}: {staged.sum()} unfinished "
+        f"({share_staged:.5f})"
     )
     # with the large budget the traversal matches the oracle as well as on the small maps
     hits = b.kind == "hit"
-    same = b.same_hit(1024)
+    same = b.same_hit(LARGE_BUDGET)
     assert same.sum() / hits.sum() >= HIT_MATCH_MIN
     assert np.all(b.gap[hits & ~same] < CORNER_GAP)
-    assert share >= BUDGET_MIN
+    assert share_budget >= BUDGET_MIN
+    assert share_staged >= BUDGET_MIN
 
 
 def test_jit_and_no_jit_agree(batches: dict[str, Batch]) -> None:
     b = batches["open_room_long"]
     n = 16
-    jitted = {k: v[:n] for k, v in b.engine[DEFAULT_STEPS].items()}
+    stages = ((8, 1.0), (56, 0.5))
+    jitted = b.cast(b.xy[:n], b.angle[:n], stages)
     with jax.disable_jit():
-        t, row, col, hit = jax.vmap(_cast_world, in_axes=(None, 0, 0, 0, None, None))(
+        hits = _cast_world(
             b.fields,
             jnp.asarray(b.xy[:n, 0]),
             jnp.asarray(b.xy[:n, 1]),
             jnp.asarray(b.angle[:n]),
             jnp.float32(b.max_range_m),
-            DEFAULT_STEPS,
+            stages,
         )
-    np.testing.assert_array_equal(np.asarray(hit), jitted["hit"])
-    np.testing.assert_array_equal(np.asarray(row)[jitted["hit"]], jitted["row"][jitted["hit"]])
-    np.testing.assert_array_equal(np.asarray(col)[jitted["hit"]], jitted["col"][jitted["hit"]])
-    np.testing.assert_allclose(np.asarray(t)[jitted["hit"]], jitted["t"][jitted["hit"]], atol=1e-4)
+    hit = jitted["hit"]
+    assert hit.any() and not hit.all()
+    np.testing.assert_array_equal(np.asarray(hits.hit), hit)
+    np.testing.assert_array_equal(
+        np.asarray(hits.flat_index)[hit], (jitted["row"] * b.map.width + jitted["col"])[hit]
+    )
+    np.testing.assert_allclose(np.asarray(hits.distance), jitted["t"], atol=1e-4)

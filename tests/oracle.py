@@ -206,9 +206,10 @@ class RayResult:
             (the next cell is entered beyond the maximum range).
         row, col: the stopping cell for a hit (else the last cell reached).
         distance: cells travelled to the entry of the stopping cell (0 if it starts there).
-        min_tie_gap: smallest |tMaxX - tMaxY| met before stopping (cells): a value near 0
-            means the ray passed within that distance of a cell corner, where grid
-            traversals may legitimately disagree.
+        min_tie_gap: smallest |tMaxX - tMaxY| (cells) met before stopping at a corner
+            beside which a cell would end the ray (a stopping cell or off the map): a
+            value near 0 means the ray grazed such a corner, where grid traversals may
+            legitimately disagree.
     """
 
     kind: str
@@ -255,7 +256,11 @@ def dda(stop: np.ndarray, u0: float, v0: float, du: float, dv: float, max_range_
     t_delta_y = 1.0 / abs(dv) if dv != 0 else math.inf
     min_gap = math.inf
     while True:
-        min_gap = min(min_gap, abs(t_max_x - t_max_y))
+        # Passing near a corner, a traversal may step diagonally and skip one of the two
+        # cells beside it: that matters only if one of them would end the ray.
+        side_x, side_y = (ix + step_x, iy), (ix, iy + step_y)
+        if any(not inside(*c) or stop[row_of(c[1]), c[0]] for c in (side_x, side_y)):
+            min_gap = min(min_gap, abs(t_max_x - t_max_y))
         if t_max_x < t_max_y:
             t = t_max_x
             ix += step_x

@@ -472,3 +472,27 @@ def kld_bound(num_bins: int, pf_err: float, pf_z: float) -> float:
     k1 = num_bins - 1
     a = 2.0 / (9.0 * k1)
     return math.ceil(k1 / (2.0 * pf_err) * (1.0 - a + math.sqrt(a) * pf_z) ** 3)
+
+
+def kld_bins(pose: np.ndarray) -> tuple[int, int, int]:
+    """AMCL's histogram bin of a pose: 0.5 m x 0.5 m x 10 degrees."""
+    x, y, th = (float(a) for a in pose)
+    return math.floor(x / 0.5), math.floor(y / 0.5), math.floor(th / math.radians(10.0))
+
+
+def kld_count(poses: np.ndarray, pf_err: float, pf_z: float, min_particles: int) -> int:
+    """Active count for poses drawn in this order: the first n that exceeds the bound for
+    the k bins occupied by the first n poses, clamped to [min_particles, N]. A single bin
+    (k <= 1) asks for min_particles."""
+    seen: set[tuple[int, int, int]] = set()
+    num = len(poses)
+    for n, pose in enumerate(poses, start=1):
+        seen.add(kld_bins(pose))
+        k = len(seen)
+        if k <= 1:
+            if n >= min_particles:
+                return min_particles
+            continue
+        if n > kld_bound(k, pf_err, pf_z):
+            return min(max(n, min_particles), num)
+    return num

@@ -105,6 +105,7 @@ class Settings:
     w_lbl: float = 0.75
     sigma_label: dict = field(default_factory=dict)
     beam_aggregation: str = "product"
+    likelihood_exponent: float = 1.0
     ray_max_steps: int = 64
     ray_max_range: float = 10.0
     # ours
@@ -146,7 +147,13 @@ _NON_NEGATIVE = {
     "update_min_a",
     "pf_z",
 }
-_UNIT_INTERVAL = {"recovery_alpha_slow", "recovery_alpha_fast", "resample_ess_ratio", "localised_min_weight"}
+_UNIT_INTERVAL = {
+    "likelihood_exponent",
+    "recovery_alpha_slow",
+    "recovery_alpha_fast",
+    "resample_ess_ratio",
+    "localised_min_weight",
+}
 _POSITIVE_INT = {
     "max_beams",
     "min_particles",
@@ -342,6 +349,8 @@ class FilterParams(NamedTuple):
         ray_max_range: f32[] m, rays longer than this score as a miss.
         w_occ, w_lbl: f32[] range/label mixture weights of ``range-combined``.
         ghost_factor: f32[] 1/m, eps_g of the ghost-factor prior.
+        likelihood_exponent: f32[] in (0, 1]: the scan's log likelihood is multiplied
+            by it (tempering for correlated beams; 1 = plain product).
         update_min_d, update_min_a: f32[] m / rad, motion needed for a filter update.
         pf_err, pf_z: f32[] KLD sampling error bound and normal quantile (AMCL).
         alpha_slow, alpha_fast: f32[] augmented-MCL averaging rates (0 = off).
@@ -364,6 +373,7 @@ class FilterParams(NamedTuple):
     w_occ: Any
     w_lbl: Any
     ghost_factor: Any
+    likelihood_exponent: Any
     update_min_d: Any
     update_min_a: Any
     pf_err: Any
@@ -444,6 +454,7 @@ def make_params(
         w_occ=f32(settings.w_occ),
         w_lbl=f32(settings.w_lbl),
         ghost_factor=f32(settings.ghost_factor),
+        likelihood_exponent=f32(settings.likelihood_exponent),
         update_min_d=f32(settings.update_min_d),
         update_min_a=f32(settings.update_min_a),
         pf_err=f32(settings.pf_err),

@@ -252,6 +252,9 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         active = _active_mask(capacity, state.num_active)
         moved, log_prior = motion_and_prior(k_motion, state, acc, fields, params)
         log_lik, rays_unfinished = log_likelihoods(fields, params, moved, scan, config)
+        # Tempering: 60 columns of one camera are far from independent, and their plain
+        # product makes the weights collapse onto a handful of particles at once.
+        log_lik = params.likelihood_exponent * log_lik
         log_lik = jnp.where(jnp.isnan(log_lik), -jnp.inf, log_lik)
         log_w_unnorm = state.log_weight + log_prior + log_lik
         log_w, fell_back = normalise_log_weights(log_w_unnorm, active)

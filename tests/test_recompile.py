@@ -117,11 +117,6 @@ def test_scan_does_not_recompile_on_new_params(setup: tuple, compile_log: Compil
     assert compile_log.filter_compiles == []
     assert loc._run._cache_size() == 1
     assert len({p.tobytes() for p in finals}) == len(finals)
-    # control: a new shape (one more frame) does compile, and the log sees it
-    longer = jax.tree.map(lambda a: jnp.concatenate([a, a[-1:]]), frames)
-    loc.run(key, state, longer)
-    assert loc._run._cache_size() == 2
-    assert compile_log.filter_compiles == ["Compiling jit(run)"], compile_log.messages
 
 
 def test_built_step_does_not_recompile_on_new_param_arrays(setup: tuple, compile_log: CompileLog) -> None:
@@ -130,6 +125,7 @@ def test_built_step_does_not_recompile_on_new_param_arrays(setup: tuple, compile
     frame = jax.tree.map(lambda a: a[0], frames)
     key = jax.random.key(3)
     step(key, state, frame, loc.fields, loc.params)
+    # control: a fresh jit does compile, and the log sees it
     assert compile_log.filter_compiles == ["Compiling jit(step)"]
     changes = (
         {"ghost_factor": jnp.float32(0.5)},

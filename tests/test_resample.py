@@ -141,11 +141,6 @@ def test_filter_with_all_zero_likelihoods_stays_uniform_and_finite(localiser: Lo
     np.testing.assert_allclose(np.exp(np.asarray(new3.log_weight)), 1 / 64, rtol=1e-5)
 
 
-@pytest.mark.xfail(
-    reason="engine bug: init_gaussian broadcasts f32[N, 3] * f32[3] implicitly, which raises "
-    "under jax_numpy_rank_promotion='raise' (set in conftest as the style guide asks)",
-    strict=True,
-)
 def test_init_pose_under_strict_rank_promotion(localiser: Localiser) -> None:
     state = localiser.init_pose(jax.random.key(0), (3.0, 2.0, 0.0), (0.5, 0.5, 0.5))
     pose = np.asarray(state.pose)
@@ -159,11 +154,6 @@ def test_init_pose_under_strict_rank_promotion(localiser: Localiser) -> None:
 adaptive = jax.jit(kld.adaptive_count, static_argnums=3)
 
 
-@pytest.mark.xfail(
-    reason="engine bug: kld.adaptive_count returns min_particles + 1 for a single-bin cloud "
-    "(the first n > bound with bound = min_particles), documented as 'returns the minimum'",
-    strict=True,
-)
 def test_kld_single_bin_gives_min_particles() -> None:
     poses = jnp.tile(jnp.asarray([[0.1, 0.1, 0.01]], jnp.float32), (512, 1))
     assert int(adaptive(poses, jnp.float32(0.05), jnp.float32(0.99), 100)) == 100

@@ -173,8 +173,8 @@ def init_gaussian(
     """Particles ~ N(mean, diag(std^2)) (theta wrapped); the paper's room-level start
     uses std (2 m, 2 m, 2 rad)."""
     num = config.capacity if num_particles is None else num_particles
-    noise = jax.random.normal(key, (config.capacity, 3)) * jnp.asarray(std, jnp.float32)
-    pose = jnp.asarray(mean, jnp.float32) + noise
+    noise = jax.random.normal(key, (config.capacity, 3)) * jnp.asarray(std, jnp.float32)[None, :]
+    pose = jnp.asarray(mean, jnp.float32)[None, :] + noise
     pose = pose.at[:, 2].set(wrap_angle(pose[:, 2]))
     return _new_state(pose, jnp.int32(num), config)
 

@@ -87,7 +87,9 @@ def adaptive_count(poses: Array, pf_err: Array, pf_z: Array, min_particles: int)
     capacity = poses.shape[0]
     k = distinct_bins_prefix(poses)
     n = jnp.arange(1, capacity + 1)
-    bound = jnp.where(k <= 1, jnp.float32(min_particles), kld_bound(k, pf_err, pf_z))
+    # AMCL stops once the count *exceeds* the bound; a single bin needs no more than
+    # the minimum, so its bound is min_particles - 1.
+    bound = jnp.where(k <= 1, jnp.float32(min_particles - 1), kld_bound(k, pf_err, pf_z))
     enough = n.astype(jnp.float32) > bound
     first = jnp.where(jnp.any(enough), jnp.argmax(enough) + 1, capacity)
     return jnp.clip(first, min_particles, capacity).astype(jnp.int32)

@@ -17,6 +17,7 @@ Example::
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from collections.abc import Sequence as SequenceABC
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -127,6 +128,8 @@ class Localiser:
         )
         self.bearing = np.asarray(bearing, np.float32)
         self._step = jax.jit(build_step(self.config, self.bearing))
+        self._init_global = jax.jit(init_global, static_argnums=(2, 3))
+        self._init_gaussian = jax.jit(init_gaussian, static_argnums=(3, 4))
         self._run = jax.jit(build_run(self.config, self.bearing))
 
     @classmethod
@@ -154,7 +157,7 @@ class Localiser:
 
     def init_global(self, key: jax.Array, num_particles: int | None = None) -> FilterState:
         """Uniform over the building's free space (all ``max_particles`` by default)."""
-        return init_global(key, self.fields, self.config, num_particles)
+        return self._init_global(key, self.fields, self.config, num_particles)
 
     def init_pose(
         self,
@@ -167,7 +170,7 @@ class Localiser:
         mean_arr = np.asarray(mean, np.float64)
         if mean_arr.shape != (3,) or not np.all(np.isfinite(mean_arr)):
             raise InputError("argument", "init pose", f"expected three finite numbers, got {mean!r}")
-        return init_gaussian(
+        return self._init_gaussian(
             key, jnp.asarray(mean_arr, jnp.float32), jnp.asarray(std, jnp.float32), self.config, num_particles
         )
 
@@ -214,12 +217,14 @@ class Localiser:
         params: FilterParams | None = None,
         chunk: int | None = None,
         progress: Progress | None = None,
+        on_chunk: Callable[[int, FilterState], None] | None = None,
     ) -> tuple[FilterState, StepInfo]:
         """Run the compiled scan over ``frames`` (one key per frame is split from ``key``).
 
         With ``chunk``, the frames go through in fixed-size chunks (the last padded with
-        no-op frames, so one program serves every chunk) and ``progress`` advances after
-        each; the answer is identical to a single scan.
+        no-op frames, so one program serves every chunk), ``progress`` advances after
+        each and ``on_chunk(frames_done, state)`` sees the state there (e.g. to keep a
+        few particle clouds); the answer is identical to a single scan.
         """
         params = params if params is not None else self.params
         num_frames = int(frames.odom_delta.shape[0])
@@ -246,6 +251,8 @@ class Localiser:
             pieces.append(infos)
             if progress is not None:
                 progress.advance(min(chunk, num_frames - start))
+            if on_chunk is not None:
+                on_chunk(min(start + chunk, num_frames), state)
         stacked = jax.tree.map(lambda *xs: jnp.concatenate(xs)[:num_frames], *pieces)
         return state, stacked
 
@@ -279,12 +286,17 @@ class Localiser:
         params: FilterParams | None = None,
         chunk: int | None = None,
         progress: Progress | None = None,
+        on_chunk: Callable[[int, FilterState], None] | None = None,
     ) -> RunResult:
         """Initialise and run on a whole :class:`~sedar_jax.io.sequence.Sequence`."""
         k_init, k_run = jax.random.split(key)
         state = self.initial_state(k_init, init, init_pose, sequence.groundtruth)
         frames = self.frames(sequence.odom, sequence.label, sequence.range)
-        final, infos = self.run(k_run, state, frames, params, chunk=chunk, progress=progress)
+        if on_chunk is not None:
+            on_chunk(0, state)
+        final, infos = self.run(
+            k_run, state, frames, params, chunk=chunk, progress=progress, on_chunk=on_chunk
+        )
         info = {name: np.asarray(value) for name, value in infos._asdict().items()}
         poses = info.pop("pose").astype(np.float64)
         cov = info.pop("covariance").astype(np.float64)

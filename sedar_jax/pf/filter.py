@@ -19,6 +19,7 @@ a :class:`FilterParams` value never recompiles.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -120,6 +121,32 @@ class StepInfo(NamedTuple):
     rays_unfinished: Array
 
 
+def _pad(values: Array, length: int, fill: float) -> Array:
+    """Pad ``values`` along axis 0 to ``length`` with ``fill``."""
+    extra = length - values.shape[0]
+    if extra == 0:
+        return values
+    filler = jnp.full((extra, *values.shape[1:]), fill, values.dtype)
+    return jnp.concatenate([values, filler])
+
+
+def kld_tiers(config: FilterConfig) -> tuple[int, ...]:
+    """Particle-count tiers the update may run at: capacity, capacity / 2, ... while at
+    least ``min_particles`` and 4096 (at most 3 tiers; just the capacity without KLD).
+
+    KLD shrinks the live count once the filter converges, but shapes are static: the
+    update is compiled once per tier and runs on the smallest tier that holds every
+    live particle, so a converged 50k-capacity filter pays for 25k, not 50k.
+    """
+    tiers = [config.capacity]
+    while config.kld and len(tiers) < 3:
+        half = tiers[-1] // 2
+        if half < max(config.min_particles, 4096):
+            break
+        tiers.append(half)
+    return tuple(tiers)
+
+
 def _active_mask(capacity: int, num_active: Array) -> Array:
     return jnp.arange(capacity) < num_active
 
@@ -211,10 +238,11 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         key: Array, state: FilterState, delta: Array, fields: MapFields, params: FilterParams
     ) -> tuple[Array, Array]:
         # One draw for the whole cloud: per-particle key splitting costs more than the model.
-        noise = jax.random.normal(key, (capacity, 3))
+        size = state.pose.shape[0]
+        noise = jax.random.normal(key, (size, 3))
         moved = jax.vmap(sample_motion, in_axes=(0, 0, None, None))(noise, state.pose, delta, params.alphas)
         if not config.use_ghost_prior:
-            return moved, jnp.zeros(capacity)
+            return moved, jnp.zeros(size)
         if config.ghost_along_path:
             prior = jax.vmap(log_ghost_prior_path, in_axes=(None, 0, 0, None, None))(
                 fields, state.pose, moved, params.ghost_factor, config.ghost_path_samples
@@ -245,11 +273,20 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         new_log_w = jnp.where(active, -jnp.log(num_active.astype(jnp.float32)), -jnp.inf)
         return picked, new_log_w, num_active
 
-    def update(
-        key: Array, state: FilterState, acc: Array, scan: Scan, fields: MapFields, params: FilterParams
+    def update_prefix(
+        size: int,
+        key: Array,
+        state: FilterState,
+        acc: Array,
+        scan: Scan,
+        fields: MapFields,
+        params: FilterParams,
     ) -> tuple[FilterState, tuple]:
+        """The filter update on the first ``size`` slots (all live ones); resampling
+        refills the whole capacity."""
         k_motion, k_resample = jax.random.split(key)
-        active = _active_mask(capacity, state.num_active)
+        state = state._replace(pose=state.pose[:size], log_weight=state.log_weight[:size])
+        active = _active_mask(size, state.num_active)
         moved, log_prior = motion_and_prior(k_motion, state, acc, fields, params)
         log_lik, rays_unfinished = log_likelihoods(fields, params, moved, scan, config)
         # Tempering: 60 columns of one camera are far from independent, and their plain
@@ -282,7 +319,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         new_pose, new_log_w, new_active = jax.lax.cond(
             do_resample,
             lambda: resample(k_resample, moved, log_w, inject_prob, fields, params),
-            lambda: (moved, log_w, state.num_active),
+            lambda: (_pad(moved, capacity, 0.0), _pad(log_w, capacity, -jnp.inf), state.num_active),
         )
         new_state = FilterState(
             pose=new_pose,
@@ -299,6 +336,18 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         )
         extra = (do_resample, ess, fell_back, inject_prob, log_w_avg, rays_unfinished)
         return new_state, extra
+
+    tiers = kld_tiers(config)
+
+    def update(
+        key: Array, state: FilterState, acc: Array, scan: Scan, fields: MapFields, params: FilterParams
+    ) -> tuple[FilterState, tuple]:
+        if len(tiers) == 1:
+            return update_prefix(capacity, key, state, acc, scan, fields, params)
+        # The smallest tier that holds every live particle (tiers are decreasing).
+        tier = jnp.sum(jnp.asarray(tiers) >= state.num_active) - 1
+        branches = [functools.partial(update_prefix, size) for size in tiers]
+        return jax.lax.switch(tier, branches, key, state, acc, scan, fields, params)
 
     def skip(
         key: Array, state: FilterState, acc: Array, scan: Scan, fields: MapFields, params: FilterParams

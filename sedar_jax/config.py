@@ -34,6 +34,8 @@ MODES = ("amcl", "range-label", "range-combined", "rays")
 MOTION_MODELS = ("differential", "omni")
 BEAM_AGGREGATIONS = ("product", "amcl-cubes")
 RESAMPLERS = ("systematic", "stratified", "multinomial")
+#: Ray casters of ``rays`` mode (see :mod:`sedar_jax.pf.raycast`); the first two are exact.
+RAY_METHODS = ("march", "directional")
 
 #: nav2 AMCL parameters that exist there but have no meaning here (warned, then ignored).
 NAV2_IGNORED = frozenset(
@@ -108,6 +110,7 @@ class Settings:
     likelihood_exponent: float = 1.0
     ray_max_steps: int = 64
     ray_max_range: float = 10.0
+    ray_method: str = "directional"
     # ours
     kld: bool = True
     resampler: str = "systematic"
@@ -162,7 +165,26 @@ _POSITIVE_INT = {
     "ray_max_steps",
     "ghost_path_samples",
 }
-_CHOICES = {"robot_model_type": MOTION_MODELS, "beam_aggregation": BEAM_AGGREGATIONS, "resampler": RESAMPLERS}
+_CHOICES = {
+    "robot_model_type": MOTION_MODELS,
+    "beam_aggregation": BEAM_AGGREGATIONS,
+    "resampler": RESAMPLERS,
+    "ray_method": RAY_METHODS,
+}
+
+
+_MAX_INT = 2**31 - 1
+
+
+def _short(value: object, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a message stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _field_name(key: str) -> str:
+    """A key as the FIELD of a message: itself, or its cut repr if odd or long."""
+    return key if key.isprintable() and len(key) <= 40 else _short(key, 40)
 
 
 def _normalise_motion_model(value: Any) -> Any:
@@ -183,21 +205,28 @@ def _check_value(source: str, name: str, value: Any) -> Any:
         value = _normalise_motion_model(value)
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise InputError(source, name, f"expected true or false, got {value!r}")
+            raise InputError(source, name, f"expected true or false, got {_short(value)}")
         return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 value = int(value)
             else:
-                raise InputError(source, name, f"expected an integer, got {value!r}")
+                raise InputError(source, name, f"expected an integer, got {_short(value)}")
         if name in _POSITIVE_INT and value < 1:
-            raise InputError(source, name, f"must be >= 1, got {value}")
+            raise InputError(source, name, f"must be >= 1, got {_short(value)}")
+        if value > _MAX_INT:
+            # Counts end up in int32 arrays (num_active, step budgets).
+            raise InputError(source, name, f"must be <= {_MAX_INT}, got {_short(value)}")
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(source, name, f"expected a number, got {value!r}")
-        value = float(value)
+            raise InputError(source, name, f"expected a number, got {_short(value)}")
+        try:
+            value = float(value)
+        except OverflowError:
+            # YAML reads 1000...0 as an int, which may not fit a float.
+            raise InputError(source, name, "must be finite, got an integer too large for a float") from None
         if not math.isfinite(value):
             raise InputError(source, name, f"must be finite, got {value}")
         if name in _POSITIVE and value <= 0:
@@ -209,17 +238,27 @@ def _check_value(source: str, name: str, value: Any) -> Any:
         return value
     if isinstance(default, str):
         choices = _CHOICES[name]
-        if value not in choices:
-            raise InputError(source, name, f"expected one of {', '.join(choices)}, got {value!r}")
+        if not isinstance(value, str) or value not in choices:
+            raise InputError(source, name, f"expected one of {', '.join(choices)}, got {_short(value)}")
         return value
     if name == "sigma_label":
         if not isinstance(value, dict):
-            raise InputError(source, name, f"expected a mapping of class name to sigma, got {value!r}")
+            raise InputError(source, name, f"expected a mapping of class name to sigma, got {_short(value)}")
         checked = {}
         for cname, sigma in value.items():
-            if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not sigma > 0:
-                raise InputError(source, f"sigma_label.{cname}", f"must be a number > 0, got {sigma!r}")
-            checked[str(cname)] = float(sigma)
+            number = None
+            if not isinstance(sigma, bool) and isinstance(sigma, (int, float)):
+                try:
+                    number = float(sigma)
+                except OverflowError:
+                    number = None
+            if number is None or not math.isfinite(number) or not number > 0:
+                raise InputError(
+                    source,
+                    f"sigma_label.{_field_name(str(cname))}",
+                    f"must be a finite number > 0, got {_short(sigma)}",
+                )
+            checked[str(cname)] = number
         return checked
     raise AssertionError(f"unhandled setting {name}")
 
@@ -251,7 +290,7 @@ def settings_from_mapping(
         if key not in _FIELDS:
             close = difflib.get_close_matches(key, list(_FIELDS), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise InputError(source, key, f"unknown setting{hint}")
+            raise InputError(source, _field_name(key), f"unknown setting{hint}")
         updates[key] = _check_value(source, key, value)
     settings = dataclasses.replace(base, **updates)
     if settings.min_particles > settings.max_particles:
@@ -301,6 +340,9 @@ class FilterConfig:
         beam_aggregation: "product" (sum of logs) or "amcl-cubes" (AMCL's 1 + sum p^3).
         max_beams: beams used per scan, subsampled as AMCL does.
         ray_max_steps: sphere-tracing step budget per ray (``rays`` mode).
+        ray_method: ``rays`` mode's caster, one of :data:`RAY_METHODS`: "march" (sphere
+            tracing on the isotropic clearance) or "directional" (on the per-heading
+            clearance table ``MapFields.ray_dir``, same hits in fewer steps).
         resampler: "systematic", "stratified" or "multinomial".
         resample_interval: resample every n-th filter update.
         cluster_radius: metres; radius of the mean-shift disc of the best cluster.
@@ -317,6 +359,7 @@ class FilterConfig:
     beam_aggregation: str = "product"
     max_beams: int = 60
     ray_max_steps: int = 64
+    ray_method: str = "march"
     resampler: str = "systematic"
     resample_interval: int = 1
     cluster_radius: float = 1.0
@@ -328,6 +371,8 @@ class FilterConfig:
             raise ValueError(f"unknown motion model {self.motion_model!r}; valid: {', '.join(MOTION_MODELS)}")
         if self.beam_aggregation not in BEAM_AGGREGATIONS:
             raise ValueError(f"unknown beam aggregation {self.beam_aggregation!r}")
+        if self.ray_method not in RAY_METHODS:
+            raise ValueError(f"unknown ray method {self.ray_method!r}; valid: {', '.join(RAY_METHODS)}")
         if self.resampler not in RESAMPLERS:
             raise ValueError(f"unknown resampler {self.resampler!r}; valid: {', '.join(RESAMPLERS)}")
         if not 1 <= self.min_particles <= self.capacity:
@@ -409,6 +454,7 @@ def make_config(settings: Settings, mode: str, fixed_particles: bool = False) ->
         beam_aggregation=settings.beam_aggregation,
         max_beams=settings.max_beams,
         ray_max_steps=settings.ray_max_steps,
+        ray_method=settings.ray_method,
         resampler=settings.resampler,
         resample_interval=settings.resample_interval,
         cluster_radius=settings.cluster_radius,

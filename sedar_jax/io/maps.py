@@ -103,6 +103,27 @@ def _fail(source: Path | str, fieldname: str, problem: str) -> InputError:
     return InputError(source, fieldname, problem)
 
 
+def _short(value: object, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a message stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _finite_float(value: object) -> float | None:
+    """``value`` as a finite float, or None if it is not a real finite number.
+
+    Booleans are not numbers here; an integer too large for a float (YAML reads
+    ``1000...0`` as an int) is refused rather than raising OverflowError.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
 def _read_yaml(path: Path) -> dict:
     try:
         text = path.read_text()
@@ -126,12 +147,10 @@ def _number(path: Path, data: dict, key: str, default: float | None = None) -> f
         if default is None:
             raise _fail(path, key, "missing required key")
         return default
-    value = data[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _fail(path, key, f"expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise _fail(path, key, f"must be finite, got {value!r}")
-    return float(value)
+    value = _finite_float(data[key])
+    if value is None:
+        raise _fail(path, key, f"expected a finite number, got {_short(data[key])}")
+    return value
 
 
 def _parse_origin(path: Path, data: dict) -> tuple[float, float, float]:
@@ -139,12 +158,10 @@ def _parse_origin(path: Path, data: dict) -> tuple[float, float, float]:
         raise _fail(path, "origin", "missing required key")
     origin = data["origin"]
     if not isinstance(origin, (list, tuple)) or len(origin) != 3:
-        raise _fail(path, "origin", f"expected [x, y, yaw], got {origin!r}")
-    values = []
-    for v in origin:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise _fail(path, "origin", f"expected three finite numbers, got {origin!r}")
-        values.append(float(v))
+        raise _fail(path, "origin", f"expected [x, y, yaw], got {_short(origin)}")
+    values = [_finite_float(v) for v in origin]
+    if any(v is None for v in values):
+        raise _fail(path, "origin", f"expected three finite numbers, got {_short(origin)}")
     return values[0], values[1], values[2]
 
 
@@ -153,26 +170,29 @@ def parse_classes(source: Path | str, raw: object) -> dict[int, str]:
     if raw is None:
         return {}
     if not isinstance(raw, dict):
-        raise _fail(source, "classes", f"expected a mapping of id to name, got {raw!r}")
+        raise _fail(source, "classes", f"expected a mapping of id to name, got {_short(raw)}")
     classes: dict[int, str] = {}
     for key, name in raw.items():
+        # YAML reads `1:` as an int and `"1":` as a str; a float, bool or inf is no id.
+        if isinstance(key, (bool, float)):
+            raise _fail(source, "classes", f"class id {_short(key)} must be an integer in 1..255")
         try:
             cid = int(key)
         except (TypeError, ValueError):
-            raise _fail(source, "classes", f"class id {key!r} is not an integer") from None
-        if isinstance(key, (bool, float)) or not 1 <= cid <= 255:
-            raise _fail(source, "classes", f"class id {key!r} must be an integer in 1..255")
+            raise _fail(source, "classes", f"class id {_short(key)} is not an integer") from None
+        if not 1 <= cid <= 255:
+            raise _fail(source, "classes", f"class id {_short(key)} must be an integer in 1..255")
         if not isinstance(name, str) or not name.strip():
-            raise _fail(source, "classes", f"class {cid} needs a non-empty name, got {name!r}")
-        if name in classes.values():
-            raise _fail(source, "classes", f"class name {name!r} is used twice")
+            raise _fail(source, "classes", f"class {cid} needs a non-empty name, got {_short(name)}")
+        if name.strip() in classes.values():
+            raise _fail(source, "classes", f"class name {name.strip()!r} is used twice")
         classes[cid] = name.strip()
     return dict(sorted(classes.items()))
 
 
 def _read_image(yaml_path: Path, key: str, name: object) -> tuple[Path, np.ndarray]:
     if not isinstance(name, str) or not name:
-        raise _fail(yaml_path, key, f"expected a file name, got {name!r}")
+        raise _fail(yaml_path, key, f"expected a file name, got {_short(name)}")
     image_path = Path(name) if Path(name).is_absolute() else yaml_path.parent / name
     if not image_path.is_file():
         raise _fail(yaml_path, key, f"image file {image_path} not found")
@@ -230,7 +250,7 @@ def load_map(path: str | Path) -> SemanticMap:
     origin = _parse_origin(path, data)
     negate_raw = data.get("negate", 0)
     if negate_raw not in (0, 1, True, False):
-        raise _fail(path, "negate", f"expected 0 or 1, got {negate_raw!r}")
+        raise _fail(path, "negate", f"expected 0 or 1, got {_short(negate_raw)}")
     occupied_thresh = _number(path, data, "occupied_thresh", 0.65)
     free_thresh = _number(path, data, "free_thresh", 0.196)
     if not 0.0 <= free_thresh < occupied_thresh <= 1.0:
@@ -241,7 +261,7 @@ def load_map(path: str | Path) -> SemanticMap:
         )
     mode = data.get("mode", "trinary")
     if mode not in _MODES:
-        raise _fail(path, "mode", f"expected one of {', '.join(_MODES)}, got {mode!r}")
+        raise _fail(path, "mode", f"expected one of {', '.join(_MODES)}, got {_short(mode)}")
 
     image_path, image = _read_image(path, "image", data["image"])
     if image.ndim == 3 and image.shape[2] not in (3, 4):

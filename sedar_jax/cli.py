@@ -39,7 +39,11 @@ INFO_COLUMNS = (
     "cov_xy",
     "cov_yy",
     "cov_tt",
+    "rays_unfinished",
+    "stamp_gap",
 )
+#: A frame whose stamp step exceeds this many times the median step follows dropped frames.
+STAMP_GAP_FACTOR = 1.5
 
 
 def parse_particles(text: str | None, init: str) -> tuple[int, int, bool]:
@@ -73,11 +77,24 @@ def parse_pose(text: str) -> tuple[float, float, float]:
     return values  # type: ignore[return-value]
 
 
+def stamp_gaps(stamps: np.ndarray) -> np.ndarray:
+    """bool[T]: frames whose step from the previous stamp is more than
+    ``STAMP_GAP_FACTOR`` times the median step (frames were dropped before them)."""
+    stamps = np.asarray(stamps, np.float64)
+    gaps = np.zeros(stamps.shape[0], bool)
+    if stamps.shape[0] > 2:
+        step = np.diff(stamps)
+        gaps[1:] = step > STAMP_GAP_FACTOR * np.median(step)
+    return gaps
+
+
 def format_info_csv(stamps: np.ndarray, info: dict[str, np.ndarray], covariance: np.ndarray) -> str:
     """The per-frame ``EST.info.csv`` text."""
     out = io.StringIO()
     writer = csv.writer(out)
     writer.writerow(INFO_COLUMNS)
+    gaps = stamp_gaps(stamps)
+    unfinished = info.get("rays_unfinished", np.zeros(len(stamps), np.int32))
     for t in range(len(stamps)):
         c = covariance[t]
         writer.writerow(
@@ -97,6 +114,8 @@ def format_info_csv(stamps: np.ndarray, info: dict[str, np.ndarray], covariance:
                 f"{c[0, 1]:.6g}",
                 f"{c[1, 1]:.6g}",
                 f"{c[2, 2]:.6g}",
+                int(unfinished[t]),
+                int(gaps[t]),
             ]
         )
     return out.getvalue()
@@ -141,6 +160,8 @@ def localise(
         raise InputError("argument", "--mode", f"expected one of {', '.join(MODES)}, got {mode!r}")
     if init not in DEFAULT_PARTICLES:
         raise InputError("argument", "--init", f"expected global or room, got {init!r}")
+    if Path(out).is_dir():
+        raise InputError("argument", "--out", f"{out} is a directory; expected the estimate's TUM file name")
     enable_compilation_cache()
     seq = sequence if sequence is not None else load_sequence(sequence_dir)
     lo, hi, fixed = parse_particles(particles, init)
@@ -149,9 +170,9 @@ def localise(
         overrides["ghost_factor"] = ghost_factor
     settings = build_settings(config_path, overrides)
     if mode != "amcl" and not np.any(seq.label):
-        warnings.warn(
-            f"{sequence_dir}: label: every label is 0; mode {mode} runs on odometry alone", stacklevel=2
-        )
+        # range-combined keeps its range terms on unlabelled columns; the others have none.
+        alone = "range alone" if mode == "range-combined" else "odometry alone"
+        warnings.warn(f"{sequence_dir}: label: every label is 0; mode {mode} runs on {alone}", stacklevel=2)
     if mode != "rays" and not np.any(np.isfinite(seq.range)):
         warnings.warn(
             f"{sequence_dir}: range: no finite range; mode {mode} runs on odometry alone", stacklevel=2
@@ -191,6 +212,8 @@ def localise(
         "fallbacks": int(info["fallback"].sum()),
         "odom_jumps": int(info["odom_jump"].sum()),
         "updates_without_terms": int(info["no_terms"].sum()),
+        "rays_unfinished": int(info["rays_unfinished"].sum()),
+        "stamp_gaps": int(stamp_gaps(seq.stamp).sum()),
         "localised_at_end": bool(info["localised"][-1]),
         "final_pose": [float(v) for v in result.poses[-1]],
         "result": result,

@@ -1,0 +1,127 @@
+"""Kidnapped robot: carried to another room mid-run (``simulate(..., kidnap_at=K)`` on
+the small building). With augmented-MCL recovery on, range-combined relocalises on most
+seeds within a stated number of frames; with recovery off it does not, so recovery is
+what does it. The full measurement (more seeds, rays mode too) is
+``bench/reliability.py kidnap``; the figures are in docs/RELIABILITY.md.
+
+Recovery values: alpha_slow = 0.001, alpha_fast = 0.5 (0.1, the textbook's example,
+never fires here: see the xfail below), with alphas 0.05 and likelihood_exponent 0.3.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+import tiny_maps
+
+from sedar_jax.api import Localiser
+from sedar_jax.config import Settings, make_params
+from sedar_jax.io.sequence import Sequence
+from sedar_jax.sim.office import generate_small_building
+from sedar_jax.sim.simulate import simulate_sequence
+
+KIDNAP_AT, FRAMES, PARTICLES = 60, 260, 2000
+SEEDS = (0, 1, 2, 3)
+WITHIN_FRAMES = 150  # relocalised at most this many frames (30 s at 5 Hz) after the kidnap
+TOL_M, HOLD = 0.5, 10
+RECOVERY = {"recovery_alpha_slow": 0.001, "recovery_alpha_fast": 0.5}
+TRACKING = {"alpha1": 0.05, "alpha2": 0.05, "alpha3": 0.05, "alpha4": 0.05, "likelihood_exponent": 0.3}
+
+
+def settings(num_particles: int, **changes: float) -> Settings:
+    return Settings(
+        **{
+            **TRACKING,
+            "min_particles": num_particles,
+            "max_particles": num_particles,
+            "kld": False,
+            **changes,
+        }
+    )
+
+
+def relocalised_after(error: np.ndarray, kidnap_at: int) -> int | None:
+    """Frames from the kidnapping until the error stays below TOL_M for HOLD frames."""
+    ok = error < TOL_M
+    for f in range(kidnap_at, len(error) - HOLD + 1):
+        if ok[f : f + HOLD].all():
+            return f - kidnap_at
+    return None
+
+
+@pytest.fixture(scope="module")
+def sequences() -> list[Sequence]:
+    m = generate_small_building(0)
+    return [simulate_sequence(m, seed, FRAMES, kidnap_at=KIDNAP_AT) for seed in SEEDS]
+
+
+def run_all(sequences: list[Sequence], mode: str, **recovery: float) -> list[tuple[bool, int | None]]:
+    """(tracked before the kidnap, frames to relocalise) per seed; one compile."""
+    base = settings(PARTICLES, **recovery)
+    loc = Localiser.for_sequence(sequences[0], mode, base, fixed_particles=True)
+    out = []
+    for seed, seq in zip(SEEDS, sequences, strict=True):
+        params = jax.device_put(make_params(base, loc.report.class_names, seq.range_max, seq.sensor_offset))
+        result = loc.run_sequence(jax.random.key(seed), seq, init="room", params=params)
+        assert np.all(np.isfinite(result.poses))
+        error = np.hypot(*(result.poses[:, :2] - seq.groundtruth[:, :2]).T)
+        tracked = bool(error[KIDNAP_AT - HOLD : KIDNAP_AT].max() < TOL_M)
+        out.append((tracked, relocalised_after(error, KIDNAP_AT)))
+    return out
+
+
+def test_kidnap_sequence_is_a_kidnapping(sequences: list[Sequence]) -> None:
+    for seq in sequences:
+        gt = seq.groundtruth
+        assert np.hypot(*(gt[KIDNAP_AT, :2] - gt[KIDNAP_AT - 1, :2])) > 3.0
+        np.testing.assert_array_equal(seq.odom[KIDNAP_AT], seq.odom[KIDNAP_AT - 1])
+
+
+def test_range_combined_relocalises_with_recovery_only(sequences: list[Sequence]) -> None:
+    on = run_all(sequences, "range-combined", **RECOVERY)
+    off = run_all(sequences, "range-combined", recovery_alpha_slow=0.0, recovery_alpha_fast=0.0)
+    # Most runs track until the kidnapping (seed 2 has not converged by frame 60).
+    assert sum(tracked for tracked, _ in off) >= 3, off
+    recovered = [f for _, f in on if f is not None and f <= WITHIN_FRAMES]
+    assert len(recovered) >= 3, on  # most seeds
+    assert all(f is None for _, f in off), off  # nothing relocalises without recovery
+
+
+# ----------------------------------------------------------------------------- engine bug
+
+N, K = 64, 16
+
+
+@pytest.fixture(scope="module")
+def small_loc() -> Localiser:
+    # The configuration of tests/test_degenerate.py (one compiled step for both files).
+    s = settings(N, recovery_alpha_slow=0.001, recovery_alpha_fast=0.5)
+    return Localiser(
+        tiny_maps.box_room(),
+        "range-combined",
+        np.linspace(0.5, -0.5, K).astype(np.float32),
+        4.5,
+        s,
+        fixed_particles=True,
+    )
+
+
+@pytest.mark.xfail(
+    reason="engine bug: an update with no sensor term (every range NaN) scores every particle "
+    "log 1 = 0 and feeds that into w_slow/w_fast, so one such frame pins w_fast far above "
+    "w_slow and suppresses augmented-MCL injection for tens of updates (recovery with "
+    "alpha_fast 0.1 never fires in the kidnap sequences)",
+    strict=True,
+)
+def test_update_without_terms_leaves_recovery_averages_alone(small_loc: Localiser) -> None:
+    key = jax.random.key(0)
+    state = small_loc.init_pose(key, (3.0, 2.0, 0.3), (0.3, 0.3, 0.2))
+    label = np.full(K, tiny_maps.WALL, np.uint8)
+    state, _ = small_loc.step(key, state, np.zeros(3), label, np.full(K, 1.0, np.float32), force_update=True)
+    before = (float(state.log_w_slow), float(state.log_w_fast))
+    state, info = small_loc.step(
+        key, state, np.zeros(3), label, np.full(K, np.nan, np.float32), force_update=True
+    )
+    assert bool(info.no_terms)
+    np.testing.assert_allclose((float(state.log_w_slow), float(state.log_w_fast)), before, atol=1e-4)

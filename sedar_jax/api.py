@@ -42,6 +42,8 @@ from sedar_jax.pf.filter import (
 )
 from sedar_jax.progress import Progress
 
+#: Heading bins of the directional ray clearance table (B bytes per map cell).
+RAY_BINS = 32
 ROOM_INIT_STD = (2.0, 2.0, 2.0)  # the paper's room-level start: 2 m, 2 m, 2 rad
 
 
@@ -120,9 +122,12 @@ class Localiser:
     ) -> None:
         self.settings = settings or Settings()
         self.map = semantic_map
-        fields_np, self.report = build_fields(semantic_map, init_region)
-        self.fields: MapFields = jax.device_put(fields_np)
         self.config: FilterConfig = make_config(self.settings, mode, fixed_particles)
+        directional = self.config.mode == "rays" and self.config.ray_method == "directional"
+        fields_np, self.report = build_fields(
+            semantic_map, init_region, ray_bins=RAY_BINS if directional else 0
+        )
+        self.fields: MapFields = jax.device_put(fields_np)
         self.params: FilterParams = jax.device_put(
             make_params(self.settings, self.report.class_names, float(range_max), sensor_offset)
         )

@@ -16,6 +16,7 @@ observations add no term.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -49,6 +50,9 @@ class MapFields(NamedTuple):
             The sphere-tracing field.
         free_cells: i32[M, 2] (row, col) of the cells global initialisation and
             recovery sample from (free cells inside the building).
+        ray_dir: optional u8[H, W, B] directional clearance of the ray-stopping cells
+            (:func:`directional_clearance`, for ``ray_method="directional"``); None
+            unless asked for (it costs seconds to build and B bytes per cell).
     """
 
     resolution: np.ndarray
@@ -62,6 +66,7 @@ class MapFields(NamedTuple):
     passable: np.ndarray
     ray_dist: np.ndarray
     free_cells: np.ndarray
+    ray_dir: np.ndarray | None = None
 
 
 class FieldsReport(NamedTuple):
@@ -136,7 +141,7 @@ def interior_free_mask(semantic_map: SemanticMap) -> tuple[np.ndarray, str]:
 
 
 def build_fields(
-    semantic_map: SemanticMap, init_region: np.ndarray | None = None
+    semantic_map: SemanticMap, init_region: np.ndarray | None = None, ray_bins: int = 0
 ) -> tuple[MapFields, FieldsReport]:
     """Build every field of ``semantic_map`` (numpy arrays; ``jax.device_put`` them).
 
@@ -145,6 +150,8 @@ def build_fields(
         init_region: optional bool[H, W] of cells where global initialisation and
             recovery may put particles (intersected with free space). Default: the free
             cells inside the building (see :func:`interior_free_mask`).
+        ray_bins: heading bins B of the directional ray clearance ``ray_dir``
+            (0: not built).
 
     Returns:
         The fields and a report of label priors and the initialisation region.
@@ -194,6 +201,7 @@ def build_fields(
         passable=(semantic_map.occupancy == FREE) | door,
         ray_dist=ray_dist.astype(np.float32),
         free_cells=np.stack([rows, cols], axis=1).astype(np.int32),
+        ray_dir=directional_clearance(stop, ray_bins) if ray_bins > 0 else None,
     )
     report = FieldsReport(
         class_names=tuple(semantic_map.classes.values()),
@@ -205,3 +213,111 @@ def build_fields(
         init_region=region_name,
     )
     return fields, report
+
+
+#: Code of a stopping cell in :func:`directional_clearance` tables.
+DIR_STOP = 255
+#: Largest clearance code (``DIR_STOP - 1``): distances are stored in ``1 / DIR_SCALE`` cells.
+DIR_MAX_CODE = 254
+DIR_SCALE = 4.0
+
+
+def _wedge_hull(lo: float, hi: float, length: float) -> np.ndarray:
+    """f64[V, 2] counter-clockwise convex hull of the unit square [0, 1]^2 swept along
+    every direction in [lo, hi] (rad, hi - lo < pi) up to ``length`` cells (a superset:
+    the hull of the square and its two copies moved by ``length`` along lo and hi,
+    taken far enough that the chord between them lies beyond the distances used)."""
+    corners = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    far = length / math.cos((hi - lo) / 2.0)
+    pts = np.concatenate(
+        [
+            corners,
+            corners + far * np.array([math.cos(lo), math.sin(lo)]),
+            corners + far * np.array([math.cos(hi), math.sin(hi)]),
+        ]
+    )
+    # monotone chain
+    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+
+    def half(points: np.ndarray) -> list[np.ndarray]:
+        chain: list[np.ndarray] = []
+        for p in points:
+            while len(chain) >= 2:
+                a, b = chain[-2], chain[-1]
+                if (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) <= 0:
+                    chain.pop()
+                else:
+                    break
+            chain.append(p)
+        return chain
+
+    lower, upper = half(pts), half(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _wedge_offsets(
+    lo: float, hi: float, reach: float, margin: float = 1e-3
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cell offsets (du, dv) (columns right, rows up) whose unit square meets the unit
+    square at the origin swept along directions in [lo, hi], with square-to-square
+    distance < ``reach``; returns (du, dv, distance) sorted by decreasing distance.
+
+    Separating-axis test of two convex polygons (hull edge normals and the two grid
+    axes), with ``margin`` cells in favour of intersecting (conservative)."""
+    r = math.ceil(reach) + 2
+    du, dv = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
+    du, dv = du.ravel(), dv.ravel()
+    dist = np.hypot(np.maximum(np.abs(du) - 1, 0), np.maximum(np.abs(dv) - 1, 0))
+    keep = dist < reach
+    du, dv, dist = du[keep], dv[keep], dist[keep]
+    hull = _wedge_hull(lo, hi, reach + 4.0)
+    edges = np.roll(hull, -1, axis=0) - hull
+    normals = np.concatenate([np.stack([edges[:, 1], -edges[:, 0]], axis=1), np.eye(2)])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    meets = np.ones(du.shape, bool)
+    for n in normals:
+        proj = hull @ n
+        p_lo, p_hi = proj.min(), proj.max()
+        base = du * n[0] + dv * n[1]
+        corner = square @ n
+        q_lo, q_hi = base + corner.min(), base + corner.max()
+        meets &= (q_hi >= p_lo - margin) & (q_lo <= p_hi + margin)
+    order = np.argsort(-dist[meets], kind="stable")
+    return du[meets][order], dv[meets][order], dist[meets][order]
+
+
+def directional_clearance(stop: np.ndarray, num_bins: int = 32, reach: float = 48.0) -> np.ndarray:
+    """u8[H, W, B] directional ray clearance: a lower bound on the free distance along
+    any direction in heading bin b from any point of each cell.
+
+    Heading bin b covers map-frame angles [-pi + b w, -pi + (b + 1) w), w = 2 pi / B
+    (atan2(dv, du), v up the rows). The bound is the smallest square-to-square distance
+    to a stopping cell whose square meets the cell's square swept along the bin's wedge
+    (a stopping cell outside that region cannot be entered by such a ray), looked at up
+    to ``reach`` cells, never below the isotropic :func:`ray_clearance`. Stored as
+    ``floor(DIR_SCALE * cells)`` clipped to ``DIR_MAX_CODE`` (rounding down keeps it a
+    lower bound); ``DIR_STOP`` marks stopping cells. Off the map nothing stops a ray.
+    """
+    height, width = stop.shape
+    width_rad = 2.0 * math.pi / num_bins
+    pad = math.ceil(reach) + 3
+    padded = np.zeros((height + 2 * pad, width + 2 * pad), bool)
+    padded[pad : pad + height, pad : pad + width] = stop
+    iso = ray_clearance(stop)
+    iso_code = np.floor(np.clip(iso, 0.0, DIR_MAX_CODE / DIR_SCALE) * DIR_SCALE).astype(np.uint8)
+    out = np.empty((height, width, num_bins), np.uint8)
+    reach_code = np.uint8(min(math.floor(reach * DIR_SCALE), DIR_MAX_CODE))
+    eps = 1e-4  # rad: the bin a ray is put in by float32 maths may be off by an ulp
+    for b in range(num_bins):
+        lo = -math.pi + b * width_rad - eps
+        du, dv, dist = _wedge_offsets(lo, lo + width_rad + 2 * eps, reach)
+        code = np.full((height, width), reach_code, np.uint8)
+        codes = np.minimum(np.floor(dist * DIR_SCALE), DIR_MAX_CODE).astype(np.uint8)
+        for oc, ov, c in zip(du, dv, codes, strict=True):
+            # image rows grow downwards: an offset dv up the map is -dv rows
+            window = padded[pad - ov : pad - ov + height, pad + oc : pad + oc + width]
+            code[window] = c  # decreasing distance order: the last write is the nearest
+        out[:, :, b] = np.maximum(code, iso_code)
+    out[stop] = DIR_STOP
+    return out

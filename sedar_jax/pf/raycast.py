@@ -25,6 +25,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from sedar_jax.fields import DIR_SCALE as _DIR_SCALE
+from sedar_jax.fields import DIR_STOP as _DIR_STOP
 from sedar_jax.fields import MapFields
 
 _BOUNDARY_NUDGE = 1e-3  # cells: step just past a boundary so the next cell is entered
@@ -46,14 +48,18 @@ class RayHits(NamedTuple):
     num_unfinished: Array
 
 
-def default_stages(max_steps: int) -> tuple[tuple[int, float], ...]:
+def default_stages(max_steps: int, method: str = "march") -> tuple[tuple[int, float], ...]:
     """Split a step budget into stages of (steps, share of rays that may take part).
 
-    In the default office ~94 % of rays stop within 12-16 steps and 99.1 % within 32,
-    99.9 % within 64. Compaction costs about as much as a few marching steps over all
+    ``march``: in the default office ~94 % of rays stop within 12-16 steps and 99.1 %
+    within 32, 99.9 % within 64. ``directional``: ~85 % within 6 steps, 99 % within 12,
+    99.6 % within 16. Compaction costs about as much as a few marching steps over all
     rays, so there are only three stages.
     """
-    plan = ((12, 1.0), (20, 0.12), (max(max_steps - 32, 0), 0.02))
+    if method == "directional":
+        plan = ((6, 1.0), (8, 0.2), (max(max_steps - 14, 0), 0.02))
+    else:
+        plan = ((12, 1.0), (20, 0.12), (max(max_steps - 32, 0), 0.02))
     stages, used = [], 0
     for steps, share in plan:
         take = min(steps, max_steps - used)
@@ -61,6 +67,47 @@ def default_stages(max_steps: int) -> tuple[tuple[int, float], ...]:
             stages.append((take, share))
             used += take
     return tuple(stages)
+
+
+def heading_bins(angle: Array, num_bins: int) -> Array:
+    """i32[R] heading bin of map-frame angles (rad, any range): bin b covers
+    [-pi + b w, -pi + (b + 1) w), w = 2 pi / B (the table's wedges are padded for
+    float32 rounding)."""
+    wrapped = (angle + math.pi) % (2.0 * math.pi)
+    b = jnp.floor(wrapped * (num_bins / (2.0 * math.pi))).astype(jnp.int32)
+    return jnp.clip(b, 0, num_bins - 1)
+
+
+def _probe(
+    fields: MapFields,
+    u: Array,
+    v: Array,
+    t: Array,
+    max_cells: Array,
+    table: Array | None,
+    ray_bin: Array | None,
+) -> tuple[Array, Array, Array, Array, Array, Array]:
+    """Look at the cell under (u, v): (finished, hit, clearance, fu, fv, cell).
+
+    ``finished``: the ray stands on a stopping cell, is off the map or past
+    ``max_cells``; ``hit``: on a stopping cell, on the map and within range.
+    """
+    height, width = fields.ray_dist.shape
+    fu, fv = jnp.floor(u), jnp.floor(v)
+    col = fu.astype(jnp.int32)
+    row = (height - 1) - fv.astype(jnp.int32)
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    cell = jnp.clip(row * width + col, 0, height * width - 1)
+    if table is None:
+        clearance = fields.ray_dist.reshape(-1)[cell]
+        is_stop = clearance < 0.0
+    else:
+        code = table.reshape(-1)[cell * table.shape[-1] + ray_bin]
+        is_stop = code == _DIR_STOP
+        clearance = code.astype(jnp.float32) * (1.0 / _DIR_SCALE)
+    in_range = t <= max_cells
+    finished = ~inside | is_stop | ~in_range
+    return finished, inside & is_stop & in_range, clearance, fu, fv, cell
 
 
 def _march(
@@ -71,34 +118,46 @@ def _march(
     dv: Array,
     max_cells: Array,
     t: Array,
-    done: Array,
-    hit: Array,
     num_steps: int,
-) -> tuple[Array, Array, Array]:
-    """Advance rays (arrays of any one shape) by ``num_steps`` marching steps."""
-    height, width = fields.ray_dist.shape
-    flat = fields.ray_dist.reshape(-1)
+    table: Array | None = None,
+    ray_bin: Array | None = None,
+) -> Array:
+    """Advance rays (f32[R] each) by ``num_steps`` marching steps; returns the new t.
+
+    The carry is ``t`` alone: whether a ray is finished (and whether it hit) is a
+    function of where it stands, so it is looked up again rather than carried (one
+    output per step keeps XLA at one fused loop plus the gather).
+
+    With ``table`` (u8[H, W, B], :func:`sedar_jax.fields.directional_clearance`) and
+    each ray's heading bin ``ray_bin``, the step is the directional clearance of the
+    ray's cell and bin; otherwise the isotropic ``fields.ray_dist``.
+    """
     inv_u = jnp.where(du != 0, 1.0 / jnp.where(du != 0, du, 1.0), jnp.inf)
     inv_v = jnp.where(dv != 0, 1.0 / jnp.where(dv != 0, dv, 1.0), jnp.inf)
 
-    def step(_: int, carry: tuple[Array, Array, Array]) -> tuple[Array, Array, Array]:
-        t, done, hit = carry
+    def step(_: int, t: Array) -> Array:
         u, v = u0 + t * du, v0 + t * dv
-        fu, fv = jnp.floor(u), jnp.floor(v)
-        col = fu.astype(jnp.int32)
-        row = (height - 1) - fv.astype(jnp.int32)
-        inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-        clearance = flat[jnp.clip(row * width + col, 0, height * width - 1)]
-        in_range = t <= max_cells
-        stops_here = inside & (clearance < 0.0)
-        hit = hit | (~done & stops_here & in_range)
-        done = done | stops_here | ~inside | ~in_range
+        finished, _hit, clearance, fu, fv, _cell = _probe(fields, u, v, t, max_cells, table, ray_bin)
         to_u = jnp.where(du > 0, (1.0 - (u - fu)) * inv_u, -(u - fu) * inv_u)
         to_v = jnp.where(dv > 0, (1.0 - (v - fv)) * inv_v, -(v - fv) * inv_v)
         boundary_step = jnp.minimum(jnp.abs(to_u), jnp.abs(to_v)) + _BOUNDARY_NUDGE
-        return jnp.where(done, t, t + jnp.maximum(clearance, boundary_step)), done, hit
+        return jnp.where(finished, t, t + jnp.maximum(clearance, boundary_step))
 
-    return jax.lax.fori_loop(0, num_steps, step, (t, done, hit))
+    return jax.lax.fori_loop(0, num_steps, step, t)
+
+
+def materialise(*arrays: Array) -> tuple[Array, ...]:
+    """The same f32[R] arrays, computed once into memory.
+
+    Otherwise XLA CPU fuses their producers (the rays' cos/sin of each particle's
+    heading) into every consumer and recomputes them per ray and per use, which cost
+    more than the march itself; ``optimization_barrier`` is expanded before fusion on
+    CPU. A dot with the identity is never fused with its operand's producers, and is
+    exact for finite values (x * 1 + y * 0).
+    """
+    stacked = jnp.stack(arrays, axis=1)
+    out = jnp.dot(stacked, jnp.eye(len(arrays), dtype=stacked.dtype), precision="highest")
+    return tuple(out[:, i] for i in range(len(arrays)))
 
 
 def _compact(mask: Array, size: int) -> Array:
@@ -118,6 +177,8 @@ def cast_rays(
     dv: Array,
     max_cells: Array,
     stages: tuple[tuple[int, float], ...],
+    table: Array | None = None,
+    ray_bin: Array | None = None,
 ) -> RayHits:
     """Cast R rays in the map frame (units: cells from the map's lower-left corner).
 
@@ -127,24 +188,31 @@ def cast_rays(
         du, dv: f32[R] unit directions in the map frame.
         max_cells: f32[] beyond this distance a ray is a miss.
         stages: static (steps, share) pairs, see :func:`default_stages`.
+        table: optional u8[H, W, B] directional clearance
+            (:func:`sedar_jax.fields.directional_clearance`): the same exact traversal
+            in fewer, longer steps. None marches on the isotropic ``ray_dist``.
+        ray_bin: optional i32[R] heading bin of each ray (:func:`heading_bins`);
+            computed from (du, dv) with atan2 when None.
 
     Returns:
         :class:`RayHits`. ``hit`` is False for rays that left the map, passed
         ``max_cells`` or ran out of steps.
     """
     num_rays = u0.shape[0]
+    u0, v0, du, dv = materialise(u0, v0, du, dv)
     t = jnp.zeros(num_rays, jnp.float32)
-    done = jnp.zeros(num_rays, bool)
-    hit = jnp.zeros(num_rays, bool)
+    if table is not None and ray_bin is None:
+        ray_bin = heading_bins(jnp.arctan2(dv, du), table.shape[-1])
     for i, (steps, share) in enumerate(stages):
         if i == 0 or share >= 1.0:
-            t, done, hit = _march(fields, u0, v0, du, dv, max_cells, t, done, hit, steps)
+            t = _march(fields, u0, v0, du, dv, max_cells, t, steps, table, ray_bin)
             continue
         size = max(1, min(num_rays, math.ceil(share * num_rays)))
-        idx = _compact(~done, size)
-        valid = idx < num_rays
+        finished = _probe(fields, u0 + t * du, v0 + t * dv, t, max_cells, table, ray_bin)[0]
+        idx = _compact(~finished, size)
+        # padding slots march a copy of the last ray; the scatter drops them
         safe = jnp.minimum(idx, num_rays - 1)
-        t_s, done_s, hit_s = _march(
+        t_s = _march(
             fields,
             u0[safe],
             v0[safe],
@@ -152,16 +220,11 @@ def cast_rays(
             dv[safe],
             max_cells,
             t[safe],
-            done[safe] | ~valid,
-            hit[safe],
             steps,
+            table,
+            None if ray_bin is None else ray_bin[safe],
         )
         t = t.at[idx].set(t_s, mode="drop")
-        done = done.at[idx].set(done_s, mode="drop")
-        hit = hit.at[idx].set(hit_s, mode="drop")
-    height, width = fields.ray_dist.shape
-    u, v = u0 + t * du, v0 + t * dv
-    col = jnp.floor(u).astype(jnp.int32)
-    row = (height - 1) - jnp.floor(v).astype(jnp.int32)
-    flat_index = jnp.clip(row * width + col, 0, height * width - 1)
-    return RayHits(t, flat_index, hit, jnp.sum(~done).astype(jnp.int32))
+    end = _probe(fields, u0 + t * du, v0 + t * dv, t, max_cells, table, ray_bin)
+    finished, hit, flat_index = end[0], end[1], end[5]
+    return RayHits(t, flat_index, hit, jnp.sum(~finished).astype(jnp.int32))

@@ -181,10 +181,29 @@ def rays_log_likelihoods(
     The per-particle parts (ray set-up, scoring) are vmapped; the march in between runs
     over all N * K rays at once so that it can compact unfinished rays between stages.
     """
-    from sedar_jax.pf.raycast import cast_rays, default_stages
+    from sedar_jax.pf.raycast import cast_rays, default_stages, heading_bins, materialise
 
-    u0, v0, du, dv = jax.vmap(ray_origins, in_axes=(None, None, 0, None))(fields, params, poses, scan)
+    # Per-particle origin and map-frame heading trig, computed once (see materialise):
+    # every ray is then a few multiply-adds (the rotation of ray_origins, folded).
+    sensor = jax.vmap(compose, in_axes=(0, None))(poses, params.sensor_offset)
+    u0p, v0p = world_to_map_frame(fields, sensor[:, 0], sensor[:, 1])
+    heading = sensor[:, 2] - fields.origin[2]
+    u0p, v0p, c, s = materialise(u0p, v0p, jnp.cos(heading), jnp.sin(heading))
+    du = c[:, None] * scan.cos_bearing[None, :] - s[:, None] * scan.sin_bearing[None, :]
+    dv = s[:, None] * scan.cos_bearing[None, :] + c[:, None] * scan.sin_bearing[None, :]
+    u0 = jnp.broadcast_to(u0p[:, None], du.shape)
+    v0 = jnp.broadcast_to(v0p[:, None], du.shape)
     shape = u0.shape
+    table = ray_bin = None
+    if config.ray_method == "directional":
+        if fields.ray_dir is None:
+            raise ValueError(
+                'ray_method="directional" needs MapFields.ray_dir: build_fields(..., ray_bins=32)'
+            )
+        table = fields.ray_dir
+        # heading bins from angles (one atan2 per beam, not per ray)
+        angle = heading[:, None] + jnp.arctan2(scan.sin_bearing, scan.cos_bearing)[None, :]
+        ray_bin = heading_bins(angle.reshape(-1), table.shape[-1])
     hits = cast_rays(
         fields,
         u0.reshape(-1),
@@ -192,7 +211,9 @@ def rays_log_likelihoods(
         du.reshape(-1),
         dv.reshape(-1),
         params.ray_max_range / fields.resolution,
-        default_stages(config.ray_max_steps),
+        default_stages(config.ray_max_steps, config.ray_method),
+        table,
+        ray_bin,
     )
     p, valid = jax.vmap(score_ray_hits, in_axes=(None, None, None, 0, 0))(
         fields, params, scan, hits.flat_index.reshape(shape), hits.hit.reshape(shape)

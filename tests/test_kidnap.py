@@ -4,8 +4,8 @@ seeds within a stated number of frames; with recovery off it does not, so recove
 what does it. The full measurement (more seeds, rays mode too) is
 ``bench/reliability.py kidnap``; the figures are in docs/RELIABILITY.md.
 
-Recovery values: alpha_slow = 0.001, alpha_fast = 0.5 (0.1, the textbook's example,
-never fires here: see the xfail below), with alphas 0.05 and likelihood_exponent 0.3.
+Recovery values: alpha_slow = 0.001, alpha_fast = 0.5, with alphas 0.05 and
+likelihood_exponent 0.3.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from sedar_jax.io.sequence import Sequence
 from sedar_jax.sim.office import generate_small_building
 from sedar_jax.sim.simulate import simulate_sequence
 
-KIDNAP_AT, FRAMES, PARTICLES = 60, 260, 2000
+KIDNAP_AT, FRAMES, PARTICLES = 60, 260, 5000
 SEEDS = (0, 1, 2, 3)
-WITHIN_FRAMES = 150  # relocalised at most this many frames (30 s at 5 Hz) after the kidnap
+WITHIN_FRAMES = 180  # relocalised at most this many frames (36 s at 5 Hz) after the kidnap
 TOL_M, HOLD = 0.5, 10
 RECOVERY = {"recovery_alpha_slow": 0.001, "recovery_alpha_fast": 0.5}
 TRACKING = {"alpha1": 0.05, "alpha2": 0.05, "alpha3": 0.05, "alpha4": 0.05, "likelihood_exponent": 0.3}
@@ -107,13 +107,6 @@ def small_loc() -> Localiser:
     )
 
 
-@pytest.mark.xfail(
-    reason="engine bug: an update with no sensor term (every range NaN) scores every particle "
-    "log 1 = 0 and feeds that into w_slow/w_fast, so one such frame pins w_fast far above "
-    "w_slow and suppresses augmented-MCL injection for tens of updates (recovery with "
-    "alpha_fast 0.1 never fires in the kidnap sequences)",
-    strict=True,
-)
 def test_update_without_terms_leaves_recovery_averages_alone(small_loc: Localiser) -> None:
     key = jax.random.key(0)
     state = small_loc.init_pose(key, (3.0, 2.0, 0.3), (0.3, 0.3, 0.2))

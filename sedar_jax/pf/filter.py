@@ -296,14 +296,20 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         log_w_unnorm = state.log_weight + log_prior + log_lik
         log_w, fell_back = normalise_log_weights(log_w_unnorm, active)
 
-        # Augmented MCL (Probabilistic Robotics Table 8.3), in log space.
+        # Augmented MCL (Probabilistic Robotics Table 8.3), in log space. A frame whose
+        # scan carries no term (every range NaN, say) says nothing about the fit: it
+        # scores every particle log 1 = 0 and would drag both averages towards 1, so it
+        # leaves them alone (nav2 has no update at all without a scan).
+        num_terms = count_terms(fields, params, scan, config.mode)
         log_w_avg = jax.nn.logsumexp(jnp.where(active, log_w_unnorm, -jnp.inf))
         first = jnp.isnan(state.log_w_slow)
+        has_terms = num_terms > 0
 
         def running(log_old: Array, alpha: Array) -> Array:
             mixed = jnp.logaddexp(jnp.log1p(-alpha) + log_old, jnp.log(alpha) + log_w_avg)
             mixed = jnp.where(alpha > 0, mixed, log_old)
-            return jnp.where(first | ~jnp.isfinite(log_old), log_w_avg, mixed)
+            fresh = jnp.where(first | ~jnp.isfinite(log_old), log_w_avg, mixed)
+            return jnp.where(has_terms, fresh, log_old)
 
         log_w_slow = running(state.log_w_slow, params.alpha_slow)
         log_w_fast = running(state.log_w_fast, params.alpha_fast)

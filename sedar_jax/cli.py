@@ -477,7 +477,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_demo)
 
-    p = sub.add_parser("sweep", help="batched ablation sweeps (see docs)")
+    # Everything after `sweep` goes to sedar_jax.sweep's own parser (SWEEP.yaml [--out DIR]
+    # [--executor local|ray] [--address ADDR] [--batch-size N], or `report DIR`).
+    p = sub.add_parser(
+        "sweep",
+        help="batched ablation sweeps: sedar sweep SWEEP.yaml [--out DIR] | sedar sweep report DIR",
+        add_help=False,
+    )
     p.add_argument("args", nargs=argparse.REMAINDER)
     p.set_defaults(func=_cmd_sweep)
     return parser

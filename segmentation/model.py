@@ -27,13 +27,19 @@ class SegConfig:
         in_channels: 3 for RGB.
         stem_stride: 2 runs the whole network at half resolution (a strided first conv,
             logits upsampled bilinearly at the end): about 4x cheaper, edges within a pixel.
+        column_context: give every decoder stage a per-column summary (mean and max over
+            the rows, mixed along the row by a 1 x 5 conv) broadcast back over the column.
+            The camera's axis is horizontal and every map surface vertical, so a column is
+            one surface seen from floor to ceiling: door or window is a property of the
+            whole column, which this lets the network vote on.
     """
 
     num_classes: int = 6
     base: int = 16
-    depth: int = 3
+    depth: int = 4
     in_channels: int = 3
     stem_stride: int = 2
+    column_context: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -50,6 +56,22 @@ def _block(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
     )
 
 
+class ColumnContext(nn.Module):
+    """x -> cat(x, broadcast(f(mean_rows(x), max_rows(x)))) with ``cout`` extra channels."""
+
+    def __init__(self, cin: int, cout: int) -> None:
+        super().__init__()
+        self.mix = nn.Sequential(
+            nn.Conv2d(2 * cin, cout, (1, 5), padding=(0, 2), bias=False),
+            nn.BatchNorm2d(cout),
+            nn.ReLU(inplace=True),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        col = torch.cat([x.mean(2, keepdim=True), x.amax(2, keepdim=True)], dim=1)
+        return torch.cat([x, self.mix(col).expand(-1, -1, x.shape[2], -1)], dim=1)
+
+
 class UNet(nn.Module):
     """Encoder-decoder with skips; ``forward(rgb) -> logits``.
 
@@ -63,8 +85,13 @@ class UNet(nn.Module):
         widths = [config.base * 2**i for i in range(config.depth + 1)]
         self.stem = _block(config.in_channels, widths[0], config.stem_stride)
         self.down = nn.ModuleList(_block(widths[i], widths[i + 1]) for i in range(config.depth))
+        ctx = [widths[i + 1] // 2 if config.column_context else 0 for i in range(config.depth)]
+        self.context = nn.ModuleList(
+            ColumnContext(widths[i + 1], ctx[i]) if config.column_context else nn.Identity()
+            for i in reversed(range(config.depth))
+        )
         self.up = nn.ModuleList(
-            _block(widths[i + 1] + widths[i], widths[i]) for i in reversed(range(config.depth))
+            _block(widths[i + 1] + ctx[i] + widths[i], widths[i]) for i in reversed(range(config.depth))
         )
         self.head = nn.Conv2d(widths[0], config.num_classes, 1)
         self.register_buffer("mean", torch.tensor([0.45, 0.45, 0.45]).view(1, 3, 1, 1) * 255.0)
@@ -83,9 +110,9 @@ class UNet(nn.Module):
         for down in self.down:
             skips.append(x)
             x = down(F.max_pool2d(x, 2))
-        for up in self.up:
+        for context, up in zip(self.context, self.up, strict=True):
             skip = skips.pop()
-            x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            x = F.interpolate(context(x), size=skip.shape[-2:], mode="bilinear", align_corners=False)
             x = up(torch.cat([x, skip], dim=1))
         logits = self.head(x)
         if self.config.stem_stride != 1:

@@ -264,6 +264,27 @@ def make_texture(rng: np.random.Generator, size: int = TEX_SIZE) -> np.ndarray:
     return np.clip(tex, 0, 1).astype(np.float32)
 
 
+def make_outdoor_texture(rng: np.random.Generator, size: int = TEX_SIZE) -> np.ndarray:
+    """f32[size, size, 3]: a view outside (sky gradient, horizon, ground, building blocks),
+    often brighter than the room; row 0 is the top. Mostly used on windows, sometimes on
+    walls (murals, posters) so that it does not give windows away by colour."""
+    yy = np.linspace(0, 1, size, dtype=np.float32)[:, None, None]
+    sky_a = np.clip(_random_colour(rng) * 0.3 + np.array([0.6, 0.75, 0.95]) * rng.uniform(0.6, 1.0), 0, 1)
+    sky_b = np.clip(sky_a + rng.uniform(0.0, 0.25), 0, 1)
+    tex = np.broadcast_to(sky_a * (1 - yy) + sky_b * yy, (size, size, 3)).copy()
+    horizon = int(size * rng.uniform(0.35, 0.85))
+    ground = _random_colour(rng) * rng.uniform(0.4, 0.9)
+    tex[horizon:] = ground + rng.normal(0, 0.06, (size - horizon, size, 3))
+    for _ in range(int(rng.integers(0, 6))):
+        w = int(rng.integers(size // 10, size // 2))
+        c0 = int(rng.integers(0, size - w))
+        top = int(rng.integers(size // 8, max(size // 8 + 1, horizon)))
+        tex[top:horizon, c0 : c0 + w] = _random_colour(rng) * rng.uniform(0.5, 1.0)
+    blob = cv2.resize(rng.random((4, 4)).astype(np.float32), (size, size), interpolation=cv2.INTER_CUBIC)
+    tex = tex * (1.0 + 0.15 * (blob[..., None] - 0.5)) * rng.uniform(1.0, 1.5)
+    return np.clip(tex, 0, 1).astype(np.float32)
+
+
 @dataclass(frozen=True)
 class Box:
     """A furniture box (not in the map): map-aligned extent in metres, height, texture slot."""
@@ -370,10 +391,37 @@ def random_boxes(
     return tuple(boxes)
 
 
+def _luma(tex: np.ndarray) -> float:
+    return float((tex.reshape(-1, 3) @ np.array([0.299, 0.587, 0.114], np.float32)).mean())
+
+
+def _contrasting(
+    tex: np.ndarray, wall: np.ndarray, inner: np.ndarray, rng: np.random.Generator, min_diff: float = 0.15
+) -> np.ndarray:
+    """``tex`` made lighter or darker until its mean luma differs from both neighbours by ``min_diff``."""
+    lw, li, lt = _luma(wall), _luma(inner), _luma(tex)
+    if abs(lt - lw) >= min_diff and abs(lt - li) >= min_diff:
+        return tex
+    lo, hi = min(lw, li), max(lw, li)
+    candidates = [c for c in (lo - min_diff, hi + min_diff) if 0.03 <= c <= 0.97]
+    if hi - lo >= 2 * min_diff:
+        candidates.append((lo + hi) / 2)
+    target = float(rng.choice(candidates)) if candidates else (0.03 if hi > 0.5 else 0.97)
+    return np.clip(tex * (target / max(lt, 1e-3)), 0, 1).astype(np.float32)
+
+
 def random_style(
-    semantic_map: SemanticMap, rng: np.random.Generator, camera_h: float = 1.0, furniture: bool = True
+    semantic_map: SemanticMap,
+    rng: np.random.Generator,
+    camera_h: float = 1.0,
+    furniture: bool = True,
+    outdoor_windows: float = 0.5,
 ) -> Style:
     """Draw one building's heights, textures, lighting and furniture.
+
+    ``outdoor_windows`` is the chance that the building's windows show a view outside
+    (:func:`make_outdoor_texture`) rather than a texture from the common generator; the
+    same views also land on walls, doors and furniture now and then.
 
     Heights keep the horizon meaningful: sill below and window top above the camera,
     doors and the ceiling above it.
@@ -382,14 +430,23 @@ def random_style(
     if rng.random() < 0.5:
         textures[M_WALL1] = textures[M_WALL0]
     # sometimes a door or window shares the wall's texture: only geometry and frames tell them apart
-    if rng.random() < 0.25:
+    if rng.random() < 0.12:
         textures[M_DOOR] = textures[M_WALL0]
-    if rng.random() < 0.15:
+    if rng.random() < 0.08:
         textures[M_WINDOW] = textures[M_WALL0]
     textures[M_VOID] = 0.02
     scales = rng.uniform(0.4, 2.5, NUM_MATERIALS).astype(np.float32)
     scales[M_DFRAME] = scales[M_WFRAME] = scales[M_HANDLE] = 1.0
     ceiling_h = float(rng.uniform(max(2.3, camera_h + 1.0), 3.4))
+    # frames (architraves) contrast with the wall around them, as they mostly do in buildings
+    for frame_slot, inner in ((M_DFRAME, M_DOOR), (M_WFRAME, M_WINDOW)):
+        textures[frame_slot] = _contrasting(textures[frame_slot], textures[M_WALL0], textures[inner], rng)
+    if rng.random() < outdoor_windows:
+        textures[M_WINDOW] = make_outdoor_texture(rng)
+        scales[M_WINDOW] = rng.uniform(1.2, 2.5)
+    for slot in (M_WALL1, M_DOOR, M_FURN0):
+        if rng.random() < 0.08:
+            textures[slot] = make_outdoor_texture(rng)
     door_h = float(rng.uniform(max(1.9, camera_h + 0.5), min(2.3, ceiling_h - 0.1)))
     sill_h = float(rng.uniform(min(0.3, camera_h - 0.2), max(0.35, camera_h - 0.15)))
     window_top = float(rng.uniform(max(camera_h + 0.4, 1.8), max(camera_h + 0.45, ceiling_h - 0.05)))
@@ -398,7 +455,7 @@ def random_style(
         door_h=door_h,
         sill_h=sill_h,
         window_top=min(window_top, ceiling_h),
-        frame_w=float(rng.choice([0.0, rng.uniform(0.03, 0.12)], p=[0.15, 0.85])),
+        frame_w=float(rng.choice([0.0, rng.uniform(0.04, 0.12)], p=[0.08, 0.92])),
         skirt_h=float(rng.choice([0.0, rng.uniform(0.05, 0.15)])),
         mullion=bool(rng.random() < 0.5),
         handle_side=int(rng.choice([-1, 1])),

@@ -23,7 +23,7 @@ from segmentation.data import EVAL_SEED_BASE, TRAIN_SEED_BASE, generated_maps, r
 from segmentation.metrics import SEMANTIC, confusion, iou
 from segmentation.model import SegConfig, UNet, num_parameters
 from segmentation.render import CLASS_NAMES, NUM_CLASSES
-from segmentation.weights_io import DEFAULT_WEIGHTS, save_weights
+from segmentation.weights_io import DEFAULT_WEIGHTS, load_model, save_weights
 
 
 def class_weights(labels: np.ndarray, power: float = 0.5) -> torch.Tensor:
@@ -32,6 +32,33 @@ def class_weights(labels: np.ndarray, power: float = 0.5) -> torch.Tensor:
     freq = np.maximum(freq / freq.sum(), 1e-6)
     w = (np.median(freq) / freq) ** power
     return torch.tensor(np.clip(w, 0.2, 10.0), dtype=torch.float32)
+
+
+@torch.no_grad()
+def warm_start(model: UNet, old: UNet) -> None:
+    """Copy ``old``'s weights into ``model`` (same base and depth), preserving its function.
+
+    Tensors of equal shape are copied. A decoder conv that takes extra column-context
+    channels (``column_context``) gets the old kernel for the upsampled and skip inputs
+    and zeros for the context inputs, so the new network starts as the old one.
+    """
+    old_state = old.state_dict()
+    new_state = model.state_dict()
+    for key, value in new_state.items():
+        if key not in old_state:
+            continue
+        src = old_state[key]
+        if src.shape == value.shape:
+            value.copy_(src)
+        elif key.startswith("up.") and key.endswith(".0.weight") and src.shape[1] < value.shape[1]:
+            stage = int(key.split(".")[1])
+            w_up = model.config.base * 2 ** (model.config.depth - stage)
+            extra = value.shape[1] - src.shape[1]
+            value.zero_()
+            value[:, :w_up] = src[:, :w_up]
+            value[:, w_up + extra :] = src[:, w_up:]
+        else:
+            raise ValueError(f"cannot warm start {key}: {tuple(src.shape)} -> {tuple(value.shape)}")
 
 
 @torch.no_grad()
@@ -57,8 +84,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--base", type=int, default=16)
     ap.add_argument("--depth", type=int, default=4)
+    ap.add_argument("--column-context", action="store_true", help="SegConfig.column_context")
     ap.add_argument("--val-buildings", type=int, default=10)
     ap.add_argument("--log-every", type=int, default=100)
+    ap.add_argument("--init", default=None, help="warm start from these weights (same config)")
     ap.add_argument("--max-minutes", type=float, default=60.0, help="stop early (and save) after this long")
     args = ap.parse_args(argv)
 
@@ -76,8 +105,11 @@ def main(argv: list[str] | None = None) -> None:
     t_render = time.time() - t0
     print(f"rendered {len(train.rgb)} train / {len(val.rgb)} val frames in {t_render:.0f} s", file=sys.stderr)
 
-    config = SegConfig(base=args.base, depth=args.depth)
-    model = UNet(config).to(memory_format=torch.channels_last)
+    config = SegConfig(base=args.base, depth=args.depth, column_context=args.column_context)
+    model = UNet(config)
+    if args.init:
+        warm_start(model, load_model(args.init))
+    model = model.to(memory_format=torch.channels_last)
     weights = class_weights(train.labels)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.steps, pct_start=0.1)
@@ -122,6 +154,7 @@ def main(argv: list[str] | None = None) -> None:
     t_train = time.time() - t1
     info = {
         "trained_steps": step,
+        "init": args.init,
         "args": vars(args),
         "train_frames": int(n),
         "render_seconds": round(t_render, 1),

@@ -478,10 +478,22 @@ def build_batched_run(
     import jax.numpy as jnp
 
     from sedar_jax.api import ROOM_INIT_STD
-    from sedar_jax.pf.filter import build_run, init_gaussian, init_global
+    from sedar_jax.pf.filter import FilterState, build_run, init_gaussian, init_global
 
     run = build_run(config, np.asarray(bearing, np.float32))
-    batched_run = jax.vmap(run, in_axes=(0, 0, None, None, params_axes))
+    # The update gate (odometry since the last update vs update_min_d/a, odometry jumps)
+    # reads only the shared frames and these params: unless one of them is swept, every
+    # lane updates on the same frames, so the accumulated odometry is kept unbatched
+    # and the step's lax.cond stays a real branch under vmap (a batched predicate
+    # would make it a select that runs the full update on every frame).
+    gate_swept = any(
+        getattr(params_axes, name) is not None
+        for name in ("update_min_d", "update_min_a", "odom_jump_d", "odom_jump_a")
+    )
+    state_axes = FilterState(*([0] * len(FilterState._fields)))
+    if not gate_swept:
+        state_axes = state_axes._replace(odom_since_update=None)
+    batched_run = jax.vmap(run, in_axes=(0, state_axes, None, None, params_axes))
     std = jnp.asarray(ROOM_INIT_STD, jnp.float32)
 
     def init_one(key: jax.Array, fields: Any, mean: jax.Array) -> Any:
@@ -493,6 +505,8 @@ def build_batched_run(
         pairs = jax.vmap(jax.random.split)(seed_keys)
         k_init, k_run = pairs[:, 0], pairs[:, 1]
         states = jax.vmap(init_one, in_axes=(0, None, None))(k_init, fields, mean)
+        if state_axes.odom_since_update is None:
+            states = states._replace(odom_since_update=states.odom_since_update[0])
         keys = jax.vmap(lambda k: jax.random.split(k, num_frames))(k_run)
         _, infos = batched_run(keys, states, frames, fields, params)
         return infos.pose, infos.localised, infos.updated, infos.fallback
@@ -520,6 +534,11 @@ def choose_batch_size(config: FilterConfig, num_frames: int, num_cells: int, num
     per_device = max(1, min(64, budget // max(per_cell, 1)))
     size = min(per_device * num_devices, max(num_cells, 1))
     return max(num_devices, math.ceil(size / num_devices) * num_devices)
+
+
+def cell_params(settings: Settings, class_names: tuple[str, ...], seq: Any) -> FilterParams:
+    """The FilterParams (float32 numpy) of ``settings`` on sequence ``seq``."""
+    return make_params(settings, class_names, float(seq.range_max), seq.sensor_offset)
 
 
 class GroupRunner:
@@ -561,7 +580,7 @@ class GroupRunner:
 
     def params_for(self, settings: Settings) -> FilterParams:
         """The FilterParams (numpy) of one cell's settings on this sequence."""
-        return make_params(settings, self.class_names, float(self.seq.range_max), self.seq.sensor_offset)
+        return cell_params(settings, self.class_names, self.seq)
 
     def run(self, cells: Sequence[Cell], batch_size: int) -> tuple[list[dict], float]:
         """Run ``cells`` (at most ``batch_size``) as one padded batch.
@@ -826,6 +845,9 @@ def _ray_run_chunk(
     """A Ray task: re-plan the sweep on the worker and run one chunk there."""
     import tempfile
 
+    from sedar_jax.api import enable_compilation_cache
+
+    enable_compilation_cache()
     spec = parse_spec(spec_data, source, Path(base_dir))
     worker = _RAY_WORKERS.get(source)
     if worker is None:

@@ -1,0 +1,260 @@
+"""Sweeps: spec parsing, batched == one-by-one runs, crash-safe resumable results table
+(torn line, real SIGKILL), report, sharding over 2 forced host devices, Ray executor."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+import yaml
+
+from sedar_jax.api import Localiser
+from sedar_jax.config import FilterParams
+from sedar_jax.errors import InputError
+from sedar_jax.io.sequence import Sequence, save_sequence
+from sedar_jax.sim.office import generate_corridor
+from sedar_jax.sim.sensor import SedarCamera, make_world, simulate_scans
+from sedar_jax.sim.trajectory import noisy_odometry
+from sedar_jax.sweep import (
+    ResultsTable,
+    cell_params,
+    columns_for,
+    group_cells,
+    load_spec,
+    params_axes_of,
+    parse_spec,
+    plan_cells,
+    read_results,
+    report,
+    run_sweep,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+METRICS = ("aligned_rmse", "unaligned_rmse", "unaligned_max", "convergence_frame", "updates", "success_1m")
+
+
+def curved_run(num_frames: int = 24, seed: int = 0) -> Sequence:
+    """A gentle S along the corridor (not a straight line, so Horn alignment is defined)."""
+    semantic_map = generate_corridor()
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 1.0, num_frames)
+    x, y = 1.5 + 5.0 * t, 0.3 * np.sin(np.pi * t)
+    poses = np.column_stack([x, y, np.arctan2(np.gradient(y), np.gradient(x))])
+    world = make_world(semantic_map, rng, furniture=False, door_shift_m=0.0)
+    camera = SedarCamera(num_columns=32)
+    scans = simulate_scans(world, poses, rng, camera)
+    return Sequence(
+        stamp=1.7e9 + np.arange(num_frames) / 5.0,
+        odom=noisy_odometry(poses, rng),
+        bearing=camera.bearings(),
+        label=scans.label,
+        range=scans.range,
+        range_max=float(camera.range_max_m),
+        sensor_offset=np.zeros(3, np.float32),
+        map=semantic_map,
+        groundtruth=poses,
+    )
+
+
+SPEC = {
+    "name": "tiny",
+    "sequences": [{"path": "seq"}],
+    "modes": ["range-label"],
+    "inits": ["room"],
+    "particles": "64",
+    "fixed_particles": True,
+    "grid": {"ghost_factor": [0.0, 5.0]},
+    "seeds": 2,
+    "save_estimates": True,
+}
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("sweep")
+    save_sequence(curved_run(), root / "seq")
+    (root / "tiny.yaml").write_text(yaml.safe_dump(SPEC))
+    return root
+
+
+@pytest.fixture(scope="module")
+def local_rows(workdir: Path) -> list[dict[str, str]]:
+    path = run_sweep(load_spec(workdir / "tiny.yaml"), workdir / "local", progress=False)
+    return read_results(path)
+
+
+def _by_id(rows: list[dict[str, str]]) -> dict[str, dict[str, str]]:
+    return {r["cell_id"]: r for r in rows}
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ, JAX_PLATFORMS="cpu", SEDAR_JAX_CACHE=str(REPO / ".jax_cache"))
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def test_spec_errors_name_the_key(workdir: Path) -> None:
+    with pytest.raises(InputError, match="modes"):
+        parse_spec({**SPEC, "modes": ["sonar"]}, "s", workdir)
+    with pytest.raises(InputError, match="did you mean"):
+        parse_spec({**SPEC, "grid": {"ghost_factr": [1.0]}}, "s", workdir)
+    with pytest.raises(InputError, match="unknown key"):
+        parse_spec({**SPEC, "sedes": 3}, "s", workdir)
+
+
+def test_grid_cells_ids_and_groups(workdir: Path) -> None:
+    spec = parse_spec({**SPEC, "grid": {"ghost_factor": [0.0, 5.0], "particles": ["64", "32"]}}, "s", workdir)
+    cells = plan_cells(spec)
+    assert len(cells) == 2 * 2 * 2
+    assert len({c.cell_id for c in cells}) == len(cells)
+    # Particle capacity changes shapes: two programs; ghost factor and seed do not.
+    assert sorted(len(g) for g in group_cells(cells).values()) == [4, 4]
+    again = plan_cells(parse_spec({**SPEC, "grid": {"ghost_factor": [0.0, 5.0], "particles": ["64", "32"]}},
+                                  "s", workdir))  # fmt: skip
+    assert [c.cell_id for c in again] == [c.cell_id for c in cells]
+
+
+def test_params_axes_batch_only_the_swept_leaves(workdir: Path) -> None:
+    spec = parse_spec({**SPEC, "grid": {"ghost_factor": [0.0, 5.0], "alphas": [0.05, 0.1]}}, "s", workdir)
+    cells = plan_cells(spec)
+    seq = curved_run()
+    loc = Localiser.for_sequence(seq, "range-label", cells[0].settings, fixed_particles=True)
+    axes = params_axes_of([cell_params(c.settings, loc.report.class_names, seq) for c in cells])
+    swept = {name for name, ax in axes._asdict().items() if ax == 0}
+    assert swept == {"ghost_factor", "alphas"}
+    assert isinstance(axes, FilterParams)
+
+
+def test_batched_cells_equal_one_by_one_runs(workdir: Path, local_rows: list[dict[str, str]]) -> None:
+    """Each lane of the vmapped program is the Localiser's own run for that seed."""
+    spec = load_spec(workdir / "tiny.yaml")
+    cells = plan_cells(spec)
+    seq = curved_run()
+    loc = Localiser.for_sequence(seq, "range-label", cells[0].settings, fixed_particles=True)
+    rows = _by_id(local_rows)
+    assert set(rows) == {c.cell_id for c in cells}
+    for cell in cells:
+        params = loc.with_params(ghost_factor=cell.settings.ghost_factor)
+        single = loc.run_sequence(jax.random.key(cell.seed), seq, init="room", params=params)
+        est = np.loadtxt(workdir / "local" / "estimates" / f"{cell.cell_id}.tum")
+        np.testing.assert_allclose(est[:, 1:3], single.poses[:, :2], atol=2e-3)
+        assert int(rows[cell.cell_id]["updates"]) == int(single.info["updated"].sum())
+    # Different seeds and ghost factors give different runs (the axes really vary).
+    assert len({r["unaligned_rmse"] for r in local_rows}) == len(local_rows)
+
+
+def test_rerun_skips_finished_cells(workdir: Path, local_rows: list[dict[str, str]]) -> None:
+    before = (workdir / "local" / "results.csv").read_bytes()
+    t0 = time.monotonic()
+    run_sweep(load_spec(workdir / "tiny.yaml"), workdir / "local", progress=False)
+    assert (workdir / "local" / "results.csv").read_bytes() == before
+    assert time.monotonic() - t0 < 10
+
+
+def test_torn_last_line_is_dropped_and_rows_are_not_duplicated(tmp_path: Path, workdir: Path) -> None:
+    spec = load_spec(workdir / "tiny.yaml")
+    columns = columns_for(spec)
+    table = ResultsTable(tmp_path / "results.csv", columns)
+    table.append({"cell_id": "a" * 16, "seed": 0})
+    table.append({"cell_id": "b" * 16, "seed": 1})
+    table.append({"cell_id": "a" * 16, "seed": 9})  # already there: skipped
+    with open(tmp_path / "results.csv", "ab") as fh:
+        fh.write(b"cccccccccccccccc,tiny,seq,range-la")  # a writer killed mid-line
+    again = ResultsTable(tmp_path / "results.csv", columns)
+    assert again.done == {"a" * 16, "b" * 16}
+    assert (tmp_path / "results.csv").read_bytes().endswith(b"\n")
+    again.append({"cell_id": "c" * 16, "seed": 2})
+    rows = read_results(tmp_path / "results.csv")
+    assert [r["cell_id"][0] for r in rows] == ["a", "b", "c"]
+    assert rows[0]["seed"] == "0"
+    with pytest.raises(InputError, match="columns differ"):
+        ResultsTable(tmp_path / "results.csv", [*columns, "extra"])
+
+
+def test_sigkill_mid_sweep_loses_only_cells_in_flight(
+    workdir: Path, local_rows: list[dict[str, str]]
+) -> None:
+    out = workdir / "killed"
+    cmd = [sys.executable, "-m", "sedar_jax.cli", "sweep", str(workdir / "tiny.yaml"), "--out", str(out),
+           "--batch-size", "1", "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    results = out / "results.csv"
+    deadline = time.monotonic() + 90
+    try:
+        while time.monotonic() < deadline:
+            if results.exists() and len(read_results(results)) >= 1:
+                break
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(30)
+    assert proc.returncode == -signal.SIGKILL
+    partial = read_results(results)
+    assert 1 <= len(partial) < 4, "the kill should land mid-sweep"
+    run_sweep(load_spec(workdir / "tiny.yaml"), out, progress=False, batch_size=1)
+    rows = read_results(results)
+    ids = [r["cell_id"] for r in rows]
+    assert len(ids) == len(set(ids)) == 4
+    text = results.read_text()
+    assert text.endswith("\n") and text.count("\n") == 5
+    reference = _by_id(local_rows)
+    for r in rows:
+        for key in METRICS:
+            assert r[key] == reference[r["cell_id"]][key], (key, r["cell_id"])
+
+
+def test_report_tables_and_plot(workdir: Path, local_rows: list[dict[str, str]], capsys) -> None:
+    text = report(workdir / "local")
+    assert "Room-level initialisation" in text
+    assert "ghost_factor = 0.0" in text and "ghost_factor = 5.0" in text
+    assert "(n=2)" in text
+    assert (workdir / "local" / "report.md").exists()
+    assert list((workdir / "local" / "plots").glob("*.png"))
+
+
+def test_two_forced_host_devices_shard_the_batch(
+    workdir: Path, local_rows: list[dict[str, str]]
+) -> None:
+    code = (
+        "import jax, sys; from pathlib import Path; from sedar_jax.sweep import load_spec, run_sweep;"
+        "assert len(jax.devices()) == 2, jax.devices();"
+        f"run_sweep(load_spec(Path({str(workdir / 'tiny.yaml')!r})), Path({str(workdir / 'two')!r}),"
+        " progress=False)"
+    )
+    env = dict(_env(), XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=110)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = read_results(workdir / "two" / "results.csv")
+    assert {r["device"].split("@")[0] for r in rows} == {"cpux2"}
+    reference = _by_id(local_rows)
+    assert set(_by_id(rows)) == set(reference)
+    for r in rows:
+        for key in ("aligned_rmse", "unaligned_rmse", "updates"):
+            want = float(reference[r["cell_id"]][key])
+            np.testing.assert_allclose(float(r[key]), want, rtol=1e-3, atol=1e-3)
+
+
+def test_ray_executor_gives_the_local_rows(workdir: Path, local_rows: list[dict[str, str]]) -> None:
+    ray = pytest.importorskip("ray", reason="ray not installed (pip install sedar-jax[ray])")
+    os.environ.setdefault("SEDAR_JAX_CACHE", str(REPO / ".jax_cache"))
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"JAX_PLATFORMS": "cpu"}})  # fmt: skip
+    try:
+        path = run_sweep(load_spec(workdir / "tiny.yaml"), workdir / "ray", executor="ray", progress=False)
+    finally:
+        ray.shutdown()
+    rows = _by_id(read_results(path))
+    reference = _by_id(local_rows)
+    assert set(rows) == set(reference)
+    for cid, r in rows.items():
+        for key in METRICS:
+            assert r[key] == reference[cid][key], (key, cid)
+    assert len(list((workdir / "ray" / "estimates").glob("*.tum"))) == 4

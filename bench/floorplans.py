@@ -1,0 +1,75 @@
+"""Simulate and localise on the real floorplans in shared/data (and Willow Garage).
+
+For every floorplan: ``sedar simulate`` (the simulator's own sensor, world with
+furniture and shifted doors) then ``sedar localise`` from room-level initialisation
+with range-combined and rays (the demo's settings), and for the plain occupancy maps
+(no labels) amcl. Prints one JSON line per run; the table goes into docs/RESULTS.md.
+
+    python bench/floorplans.py [--frames 300] [--seed 0] [--out /tmp/floorplans]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from sedar_jax.cli import localise
+from sedar_jax.demo import demo_settings_path
+from sedar_jax.io.maps import load_map
+from sedar_jax.metrics import evaluate
+from sedar_jax.sim.simulate import simulate_sequence, write_sequence_dir
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="/tmp/floorplans")
+    args = parser.parse_args()
+    maps = sorted((SHARED / "floorplans").glob("*/map.yaml")) + sorted(
+        (SHARED / "robot_maps").glob("*/map.yaml")
+    )
+    for map_path in maps:
+        name = map_path.parent.name
+        semantic = load_map(map_path)
+        modes = ("range-combined", "rays") if semantic.classes else ("amcl",)
+        seq_dir = Path(args.out) / name
+        seq = simulate_sequence(semantic, seed=args.seed, num_frames=args.frames)
+        write_sequence_dir(seq, seq_dir)
+        for mode in modes:
+            t0 = time.monotonic()
+            summary = localise(
+                seq_dir,
+                mode,
+                "room",
+                seq_dir / f"{mode}.tum",
+                seed=args.seed,
+                config_path=str(demo_settings_path()),
+                progress=False,
+            )
+            result = summary.pop("result")
+            ev = evaluate(seq.stamp, seq.groundtruth, result.stamps, result.poses)
+            print(
+                json.dumps(
+                    {
+                        "map": name,
+                        "mode": mode,
+                        "frames": args.frames,
+                        "seconds": round(time.monotonic() - t0, 1),
+                        "aligned_rmse": None if ev["aligned"] is None else round(ev["aligned"]["rmse"], 3),
+                        "unaligned_rmse": round(ev["unaligned"]["rmse"], 3),
+                        "convergence_frame": ev["convergence_frame"],
+                        "success_1m": ev["success_1m"],
+                        "localised_at_end": summary["localised_at_end"],
+                    }
+                ),
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()

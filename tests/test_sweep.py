@@ -181,8 +181,10 @@ def test_torn_last_line_is_dropped_and_rows_are_not_duplicated(tmp_path: Path, w
 def test_sigkill_mid_sweep_loses_only_cells_in_flight(
     workdir: Path, local_rows: list[dict[str, str]]
 ) -> None:
+    # 12 cells, one per chunk: room for the kill to land mid-sweep.
+    (workdir / "kill.yaml").write_text(yaml.safe_dump({**SPEC, "seeds": 6}))
     out = workdir / "killed"
-    cmd = [sys.executable, "-m", "sedar_jax.cli", "sweep", str(workdir / "tiny.yaml"), "--out", str(out),
+    cmd = [sys.executable, "-m", "sedar_jax.cli", "sweep", str(workdir / "kill.yaml"), "--out", str(out),
            "--batch-size", "1", "--quiet"]  # fmt: skip
     proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     results = out / "results.csv"
@@ -198,15 +200,18 @@ def test_sigkill_mid_sweep_loses_only_cells_in_flight(
         proc.wait(30)
     assert proc.returncode == -signal.SIGKILL
     partial = read_results(results)
-    assert 1 <= len(partial) < 4, "the kill should land mid-sweep"
-    run_sweep(load_spec(workdir / "tiny.yaml"), out, progress=False, batch_size=1)
+    assert 1 <= len(partial) < 12, "the kill should land mid-sweep"
+    run_sweep(load_spec(workdir / "kill.yaml"), out, progress=False, batch_size=1)
     rows = read_results(results)
     ids = [r["cell_id"] for r in rows]
-    assert len(ids) == len(set(ids)) == 4
+    assert len(ids) == len(set(ids)) == 12
+    assert {r["cell_id"] for r in partial} <= set(ids)
     text = results.read_text()
-    assert text.endswith("\n") and text.count("\n") == 5
+    assert text.endswith("\n") and text.count("\n") == 13
     reference = _by_id(local_rows)
-    for r in rows:
+    shared = [r for r in rows if r["cell_id"] in reference]
+    assert len(shared) == 4  # seeds 0 and 1: the same cells as the uninterrupted run
+    for r in shared:
         for key in METRICS:
             assert r[key] == reference[r["cell_id"]][key], (key, r["cell_id"])
 

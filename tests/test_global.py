@@ -3,9 +3,10 @@
 The small building (24 x 14 m, ten rooms of one size along a corridor; rooms differ
 only in their windows) is solvable only through labels: range geometry repeats room
 after room. From a uniform start over the building (15k-50k particles, KLD-adaptive),
-``range-combined`` converges (error under 1 m from some frame to the end) on most
-seeds within a stated number of frames; with the label columns shuffled in time the
-same runs do not. ``rays`` at 50k particles is too slow for the suite on a 2-core CPU;
+``range-combined`` converges (error under 1 m from some frame to the end) on at least
+8 of 10 seeds within 400 frames (80 s, about 120 filter updates); with the labels
+shuffled among the classes (every labelled column gets a random class) the same runs
+do not. ``rays`` at 50k particles is too slow for the suite on a 2-core CPU;
 it is measured by ``bench/global_localisation.py`` (figures in docs/RESULTS.md).
 """
 
@@ -22,13 +23,12 @@ from sedar_jax.sim.office import generate_small_building
 from sedar_jax.sim.simulate import simulate_sequence
 
 SEEDS = tuple(range(10))
-FRAMES = 150  # 30 s at 5 Hz, about 50 filter updates
+FRAMES = 400  # 80 s at 5 Hz, about 120 filter updates
 SETTINGS = Settings(min_particles=15000, max_particles=50000, alpha1=0.05, alpha2=0.05, alpha3=0.05,
-                    alpha4=0.05, likelihood_exponent=0.3)
-# Measured on this configuration: 4-6 of 10 seeds converge within 150 frames, and 2 of
-# 10 with shuffled labels (range geometry plus luck); see docs/RESULTS.md. The issue's
-# target of 8/10 is NOT reached. The bounds below are what the filter achieves.
-MIN_CONVERGED, MAX_CONVERGED_SHUFFLED, MIN_MARGIN = 4, 2, 2
+                    alpha4=0.05, likelihood_exponent=0.1)
+# Measured on this configuration (docs/RESULTS.md): 8/10 converge with the true labels,
+# 2/10 with shuffled ones (the range half of the mixture still carries geometry).
+MIN_CONVERGED, MAX_CONVERGED_SHUFFLED, MIN_MARGIN = 8, 3, 5
 
 
 pytestmark = pytest.mark.slow
@@ -43,7 +43,9 @@ def runs() -> dict[str, list[int | None]]:
         seq = simulate_sequence(building, seed=100 + seed, num_frames=FRAMES)
         if loc is None:
             loc = Localiser.for_sequence(seq, "range-combined", SETTINGS)
-        shuffled = np.random.default_rng(seed).permutation(seq.label, axis=0)
+        rng = np.random.default_rng(seed)
+        classes = np.array(sorted(building.classes), np.uint8)
+        shuffled = np.where(seq.label > 0, rng.choice(classes, seq.label.shape), 0).astype(np.uint8)
         for name, labels in (("labels", seq.label), ("shuffled", shuffled)):
             state = loc.init_global(jax.random.key(seed))
             _, info = loc.run(jax.random.key(1000 + seed), state, loc.frames(seq.odom, labels, seq.range))

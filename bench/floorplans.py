@@ -29,12 +29,15 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="/tmp/floorplans")
+    parser.add_argument("--maps", nargs="*", help="only these map folder names")
     args = parser.parse_args()
     maps = sorted((SHARED / "floorplans").glob("*/map.yaml")) + sorted(
         (SHARED / "robot_maps").glob("*/map.yaml")
     )
     for map_path in maps:
         name = map_path.parent.name
+        if args.maps and name not in args.maps:
+            continue
         semantic = load_map(map_path)
         modes = ("range-combined", "rays") if semantic.classes else ("amcl",)
         seq_dir = Path(args.out) / name

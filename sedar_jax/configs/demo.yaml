@@ -10,5 +10,6 @@ alpha4: 0.05
 alpha5: 0.05
 # 60 columns of one camera are strongly correlated; their plain product collapses the
 # weights onto a few particles in the first update. Tempering the log likelihood
-# (one value for every approach) keeps the comparison fair.
-likelihood_exponent: 0.3
+# (one value for every approach) keeps the comparison fair; 0.1 is what global
+# localisation on the small test building needed (tests/test_global.py).
+likelihood_exponent: 0.1

@@ -125,9 +125,12 @@ def free_space(
     free = (semantic_map.occupancy == FREE) & ~outside
     if obstacles is not None:
         free &= ~obstacles
-    # If the whole map is "outside" (no closed building), use all of it.
-    if not np.any(free):
-        free = semantic_map.occupancy == FREE
+    # A plain laser map has no closed building: its free space runs to the border and
+    # only a few pockets look enclosed. Then drive anywhere free (the rule of
+    # sedar_jax.fields.interior_free_mask: enclosed space under a tenth of the free).
+    all_free = semantic_map.occupancy == FREE
+    if free.sum() < 0.1 * all_free.sum():
+        free = all_free if obstacles is None else all_free & ~obstacles
     clearance = ndimage.distance_transform_edt(free) * res
     traversable = clearance > robot_radius_m + margin_m
     components, count = ndimage.label(traversable, structure=np.ones((3, 3)))

@@ -7,7 +7,8 @@ after room. From a uniform start over the building (15k-50k particles, KLD-adapt
 8 of 10 seeds within 400 frames (80 s, about 120 filter updates); with the labels
 shuffled among the classes (every labelled column gets a random class) the same runs
 do not. ``rays`` at 50k particles is too slow for the suite on a 2-core CPU;
-it is measured by ``bench/global_localisation.py`` (figures in docs/RESULTS.md).
+it is measured by ``bench/global_localisation.py --mode rays`` (6/10 converge; figures
+in docs/RESULTS.md).
 """
 
 from __future__ import annotations

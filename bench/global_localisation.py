@@ -1,0 +1,83 @@
+"""Global localisation on the small building: how many seeds converge, and when.
+
+The measurement behind tests/test_global.py and docs/RESULTS.md section 2, for any
+mode (``rays`` at 50k particles is too slow for the test suite on a 2-core CPU).
+Prints one JSON line per seed.
+
+    python bench/global_localisation.py --mode rays --seeds 10 --frames 400 [--labels random]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import numpy as np
+
+from sedar_jax.api import Localiser, enable_compilation_cache
+from sedar_jax.config import Settings
+from sedar_jax.metrics import convergence_frame
+from sedar_jax.sim.office import generate_small_building
+from sedar_jax.sim.simulate import simulate_sequence
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--mode", default="range-combined")
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--frames", type=int, default=400)
+    parser.add_argument("--particles", default="15000:50000")
+    parser.add_argument("--exponent", type=float, default=0.1, help="likelihood_exponent")
+    parser.add_argument("--labels", choices=("true", "random", "time-shuffled"), default="true")
+    args = parser.parse_args()
+    enable_compilation_cache()
+    lo, hi = (int(v) for v in args.particles.split(":"))
+    settings = Settings(
+        min_particles=lo,
+        max_particles=hi,
+        alpha1=0.05,
+        alpha2=0.05,
+        alpha3=0.05,
+        alpha4=0.05,
+        likelihood_exponent=args.exponent,
+    )
+    building = generate_small_building(0)
+    classes = np.array(sorted(building.classes), np.uint8)
+    loc = None
+    for seed in range(args.seeds):
+        seq = simulate_sequence(building, seed=100 + seed, num_frames=args.frames)
+        labels = seq.label
+        rng = np.random.default_rng(seed)
+        if args.labels == "random":
+            labels = np.where(labels > 0, rng.choice(classes, labels.shape), 0).astype(np.uint8)
+        elif args.labels == "time-shuffled":
+            labels = rng.permutation(labels, axis=0)
+        if loc is None:
+            loc = Localiser.for_sequence(seq, args.mode, settings)
+        start = time.monotonic()
+        state = loc.init_global(jax.random.key(seed))
+        _, info = loc.run(jax.random.key(1000 + seed), state, loc.frames(seq.odom, labels, seq.range))
+        poses = np.asarray(info.pose, np.float64)
+        error = np.hypot(*(poses[:, :2] - seq.groundtruth[:, :2]).T)
+        frame = convergence_frame(error)
+        updates = np.cumsum(np.asarray(info.updated))
+        print(
+            json.dumps(
+                {
+                    "mode": args.mode,
+                    "seed": seed,
+                    "labels": args.labels,
+                    "convergence_frame": frame,
+                    "convergence_update": None if frame is None else int(updates[frame]),
+                    "final_error_m": round(float(error[-1]), 3),
+                    "seconds": round(time.monotonic() - start, 1),
+                }
+            ),
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()

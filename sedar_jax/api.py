@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from collections.abc import Sequence as SequenceABC
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -306,8 +306,3 @@ class Localiser:
         poses = info.pop("pose").astype(np.float64)
         cov = info.pop("covariance").astype(np.float64)
         return RunResult(np.asarray(sequence.stamp, np.float64), poses, cov, info, final)
-
-
-def replace_settings(settings: Settings, **changes: Any) -> Settings:
-    """dataclasses.replace for :class:`Settings` (kept for discoverability)."""
-    return replace(settings, **changes)

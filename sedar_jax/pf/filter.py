@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from sedar_jax.config import FilterConfig, FilterParams
@@ -34,7 +35,7 @@ from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
 from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path
 from sedar_jax.pf.resample import RESAMPLERS, effective_sample_size, normalise_log_weights
-from sedar_jax.pf.sensors import Scan, count_terms, log_likelihoods
+from sedar_jax.pf.sensors import Scan, beam_indices, count_terms, log_likelihoods
 
 
 class FilterState(NamedTuple):
@@ -223,10 +224,6 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         bearing: f32[K] column bearings of the sequence (rad, sensor frame). Static in
             shape; the subsampled beam indices are fixed here (AMCL's max_beams).
     """
-    import numpy as np
-
-    from sedar_jax.pf.sensors import beam_indices
-
     num_columns = int(np.asarray(bearing).shape[0])
     indices = beam_indices(num_columns, config.max_beams)
     bearing = jnp.asarray(bearing, jnp.float32)

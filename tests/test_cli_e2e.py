@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -85,7 +86,9 @@ def test_evo_ape_agrees_with_sedar_evaluate(tmp_path: Path, capsys) -> None:
     capsys.readouterr()
     assert main(["evaluate", str(seq_dir / "groundtruth.tum"), str(est), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    evo_ape = shutil.which("evo_ape")
+    # The venv's scripts need not be on PATH (make test calls .venv/bin/python).
+    beside = Path(sys.executable).parent / "evo_ape"
+    evo_ape = str(beside) if beside.exists() else shutil.which("evo_ape")
     assert evo_ape is not None, "evo is a development dependency"
     results = tmp_path / "evo.zip"
     subprocess.run([evo_ape, "tum", str(seq_dir / "groundtruth.tum"), str(est), "--align",

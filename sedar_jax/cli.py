@@ -491,9 +491,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: SequenceABC[str] | None = None) -> int:
     """Entry point of the ``sedar`` console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        if argv and argv[0] == "sweep":
+            # argparse's REMAINDER will not take a leading option (``sedar sweep --help``),
+            # so the sweep's own parser gets everything after the word.
+            from sedar_jax.sweep import main as sweep_main
+
+            return int(sweep_main(argv[1:]) or 0)
+        args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
     except InputError as exc:
         print(f"sedar: error: {exc}", file=sys.stderr)

@@ -26,9 +26,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
-import yaml
 
 from sedar_jax.errors import InputError
+from sedar_jax.io.yaml_file import read_yaml_mapping
 
 MODES = ("amcl", "range-label", "range-combined", "rays")
 MOTION_MODELS = ("differential", "omni")
@@ -304,17 +304,7 @@ def settings_from_mapping(
 
 def load_settings(path: str | Path, base: Settings | None = None) -> Settings:
     """Read a YAML config file (ours or a nav2 params file) into :class:`Settings`."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError(path, "", "file not found") from None
-    except yaml.YAMLError:
-        raise InputError(path, "", "malformed YAML") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, "", f"cannot read file ({exc.__class__.__name__})") from None
-    if data is None:
-        data = {}
+    data = read_yaml_mapping(path, "settings", allow_empty=True)
     return settings_from_mapping(data, str(path), base)
 
 

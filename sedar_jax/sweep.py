@@ -278,14 +278,11 @@ def parse_spec(data: dict, source: str = "sweep", base_dir: Path | None = None) 
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep YAML file."""
+    from sedar_jax.io.yaml_file import read_yaml_mapping
+
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError(path, "", "file not found") from None
-    except yaml.YAMLError:
-        raise InputError(path, "", "malformed YAML") from None
-    return parse_spec(data or {}, str(path), path.resolve().parent)
+    data = read_yaml_mapping(path, "sweep keys", allow_empty=True)
+    return parse_spec(data, str(path), path.resolve().parent)
 
 
 def _parse_particles(source: str, value: Any) -> tuple[int, int]:

@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 
 from sedar_jax.errors import InputError
+from sedar_jax.io.yaml_file import read_yaml_mapping
 
 KINECT_HFOV_DEG = 58.0
 
@@ -78,14 +79,7 @@ def _num(path: Path, data: dict, key: str, default: float | None = None) -> floa
 def load_camera(path: str | Path) -> tuple[Camera, dict[int, str]]:
     """Read ``camera.yaml``: returns (camera, image_classes). Raises InputError on bad input."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError(path, "", "file not found") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise InputError(path, "", f"cannot read camera YAML ({exc.__class__.__name__})") from None
-    if not isinstance(data, dict):
-        raise InputError(path, "", "expected a YAML mapping")
+    data = read_yaml_mapping(path, "camera keys")
     width, height = _num(path, data, "width"), _num(path, data, "height")
     if width != int(width) or height != int(height) or width < 2 or height < 2:
         raise InputError(path, "width", f"width and height must be integers >= 2, got {width} x {height}")

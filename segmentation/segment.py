@@ -19,11 +19,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-import yaml
 
 from sedar_jax.errors import InputError
 from sedar_jax.io.atomic import atomic_write_with
 from sedar_jax.io.maps import parse_classes
+from sedar_jax.io.yaml_file import read_yaml_mapping
 from segmentation.camera import Camera, load_camera
 from segmentation.render import CEILING, CLASS_NAMES, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
 from segmentation.scanline import DEFAULT_BAND, extract_scanline
@@ -32,14 +32,7 @@ from segmentation.weights_io import load_model
 
 def map_class_lut(map_yaml: Path) -> np.ndarray:
     """u8[NUM_CLASSES]: canonical network class -> the map's id by name (0 when absent)."""
-    try:
-        data = yaml.safe_load(map_yaml.read_text())
-    except FileNotFoundError:
-        raise InputError(map_yaml, "", "file not found") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise InputError(map_yaml, "", f"cannot read YAML ({exc.__class__.__name__})") from None
-    if not isinstance(data, dict):
-        raise InputError(map_yaml, "", "expected a YAML mapping")
+    data = read_yaml_mapping(map_yaml, "map_server keys")
     classes = parse_classes(map_yaml, data.get("classes"))
     by_name = {name: cid for cid, name in classes.items()}
     lut = np.zeros(NUM_CLASSES, np.uint8)

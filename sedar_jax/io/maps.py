@@ -21,9 +21,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
 from sedar_jax.errors import InputError
+from sedar_jax.io.yaml_file import read_yaml_mapping
 
 FREE = 0
 OCCUPIED = 100
@@ -122,24 +122,6 @@ def _finite_float(value: object) -> float | None:
     except OverflowError:
         return None
     return number if math.isfinite(number) else None
-
-
-def _read_yaml(path: Path) -> dict:
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise _fail(path, "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise _fail(path, "", f"cannot read file ({exc.__class__.__name__})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise _fail(path, "", f"malformed YAML{where}") from None
-    if not isinstance(data, dict):
-        raise _fail(path, "", "expected a YAML mapping of map_server keys")
-    return data
 
 
 def _number(path: Path, data: dict, key: str, default: float | None = None) -> float:
@@ -241,7 +223,7 @@ def load_map(path: str | Path) -> SemanticMap:
     classes (fine for ``amcl`` mode). Raises :class:`InputError` on any bad input.
     """
     path = Path(path)
-    data = _read_yaml(path)
+    data = read_yaml_mapping(path, "map_server keys")
     if "image" not in data:
         raise _fail(path, "image", "missing required key")
     resolution = _number(path, data, "resolution")

@@ -372,8 +372,17 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from sedar_jax.io.maps import load_map
     from sedar_jax.sim.office import default_office_path
-    from sedar_jax.sim.simulate import simulate_sequence, write_sequence_dir
+    from sedar_jax.sim.simulate import simulate, write_sequence_dir
 
+    size = None
+    if args.rgb:
+        try:
+            width, height = (int(v) for v in args.image_size.lower().split("x"))
+        except ValueError:
+            raise InputError("argument", "--image-size", f"expected WxH, got {args.image_size!r}") from None
+        if width < 2 or height < 2:
+            raise InputError("argument", "--image-size", f"image must be at least 2x2, got {args.image_size}")
+        size = (width, height)
     map_path = Path(args.map) if args.map else default_office_path()
     semantic_map = load_map(map_path)
     kwargs: dict[str, Any] = {"num_columns": args.columns}
@@ -381,13 +390,22 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         kwargs["num_frames"] = args.frames
     if args.no_range:
         kwargs["range_mode"] = "none"
-    seq = simulate_sequence(semantic_map, seed=args.seed, **kwargs)
+    sim = simulate(semantic_map, seed=args.seed, **kwargs)
+    seq = sim.sequence
     write_sequence_dir(seq, args.out)
-    print(
-        json.dumps(
-            {"sequence": str(args.out), "frames": int(seq.num_frames), "columns": int(seq.num_columns)}
-        )
-    )
+    summary: dict[str, Any] = {
+        "sequence": str(args.out),
+        "frames": int(seq.num_frames),
+        "columns": int(seq.num_columns),
+    }
+    if size is not None:
+        # numpy/OpenCV only: the renderer loads neither torch nor jax
+        from segmentation.camera import Camera
+        from segmentation.sim_frames import write_simulation_frames
+
+        camera = write_simulation_frames(args.out, sim, camera=Camera.kinect(*size), seed=args.seed)
+        summary["camera"] = {"width": camera.width, "height": camera.height}
+    print(json.dumps(summary))
     return 0
 
 
@@ -461,6 +479,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, help="number of frames (default: the whole planned route)")
     p.add_argument("--columns", type=int, default=64, help="scanline columns K")
     p.add_argument("--no-range", action="store_true", help="RGB-only: every range NaN")
+    p.add_argument(
+        "--rgb",
+        action="store_true",
+        help="also render camera frames (rgb/, depth/, labels/, camera.yaml) along the ground truth, "
+        "in the simulated world (shifted doors, furniture); `sedar segment` labels them",
+    )
+    p.add_argument("--image-size", default="160x120", help="camera frames' WxH with --rgb (58 deg HFOV)")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("segment", help="label a sequence's RGB frames with the CNN (loads torch)")

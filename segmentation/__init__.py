@@ -11,6 +11,8 @@ Public API (loaded lazily, so ``import segmentation`` is cheap and loads no torc
 * :func:`extract_scanline` (``segmentation.scanline``).
 * :func:`write_camera_frames`, :func:`render_frame`, :func:`random_style`
   (``segmentation.render``), :class:`Camera` (``segmentation.camera``).
+* :func:`write_simulation_frames` (``segmentation.sim_frames``): the camera frames of a
+  simulated sequence, rendered in its world (``sedar simulate --rgb``).
 * :class:`UNet`, :class:`SegConfig` (``segmentation.model``), :func:`load_model`.
 """
 
@@ -23,6 +25,7 @@ _EXPORTS = {
     "segment_sequence": "segmentation.segment",
     "extract_scanline": "segmentation.scanline",
     "write_camera_frames": "segmentation.render",
+    "write_simulation_frames": "segmentation.sim_frames",
     "render_frame": "segmentation.render",
     "random_style": "segmentation.render",
     "sample_poses": "segmentation.render",

@@ -6,6 +6,7 @@ with range-combined and rays (the demo's settings), and for the plain occupancy 
 (no labels) amcl. Prints one JSON line per run; the table goes into docs/RESULTS.md.
 
     python bench/floorplans.py [--frames 300] [--seed 0] [--out /tmp/floorplans]
+        [--init room|global] [--config FILE|none] [--modes rays ...] [--maps NAME ...]
 """
 
 from __future__ import annotations
@@ -30,7 +31,15 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="/tmp/floorplans")
     parser.add_argument("--maps", nargs="*", help="only these map folder names")
+    parser.add_argument("--modes", nargs="*", help="only these modes (default: by map)")
+    parser.add_argument("--init", choices=("room", "global"), default="room")
+    parser.add_argument(
+        "--config",
+        default=str(demo_settings_path()),
+        help="settings YAML (default: the demo's); 'none' for the CLI defaults",
+    )
     args = parser.parse_args()
+    config_path = None if args.config == "none" else args.config
     maps = sorted((SHARED / "floorplans").glob("*/map.yaml")) + sorted(
         (SHARED / "robot_maps").glob("*/map.yaml")
     )
@@ -40,6 +49,8 @@ def main() -> None:
             continue
         semantic = load_map(map_path)
         modes = ("range-combined", "rays") if semantic.classes else ("amcl",)
+        if args.modes:
+            modes = tuple(m for m in args.modes if semantic.classes or m == "amcl")
         seq_dir = Path(args.out) / name
         seq = simulate_sequence(semantic, seed=args.seed, num_frames=args.frames)
         write_sequence_dir(seq, seq_dir)
@@ -48,10 +59,10 @@ def main() -> None:
             summary = localise(
                 seq_dir,
                 mode,
-                "room",
+                args.init,
                 seq_dir / f"{mode}.tum",
                 seed=args.seed,
-                config_path=str(demo_settings_path()),
+                config_path=config_path,
                 progress=False,
             )
             result = summary.pop("result")
@@ -61,6 +72,8 @@ def main() -> None:
                     {
                         "map": name,
                         "mode": mode,
+                        "init": args.init,
+                        "config": args.config,
                         "frames": args.frames,
                         "seconds": round(time.monotonic() - t0, 1),
                         "aligned_rmse": None if ev["aligned"] is None else round(ev["aligned"]["rmse"], 3),

@@ -15,9 +15,10 @@ import time
 
 import jax
 import numpy as np
+import yaml
 
 from sedar_jax.api import Localiser, enable_compilation_cache
-from sedar_jax.config import Settings
+from sedar_jax.config import Settings, settings_from_mapping
 from sedar_jax.metrics import convergence_frame
 from sedar_jax.sim.office import generate_small_building
 from sedar_jax.sim.simulate import simulate_sequence
@@ -31,6 +32,14 @@ def main() -> None:
     parser.add_argument("--particles", default="15000:50000")
     parser.add_argument("--exponent", type=float, default=0.1, help="likelihood_exponent")
     parser.add_argument("--labels", choices=("true", "random", "time-shuffled"), default="true")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any other setting (YAML value), e.g. --set resample_ess_ratio=0.5",
+    )
+    parser.add_argument("--first-seed", type=int, default=0)
     args = parser.parse_args()
     enable_compilation_cache()
     lo, hi = (int(v) for v in args.particles.split(":"))
@@ -43,10 +52,12 @@ def main() -> None:
         alpha4=0.05,
         likelihood_exponent=args.exponent,
     )
+    extra = {k: yaml.safe_load(v) for k, v in (item.split("=", 1) for item in args.set)}
+    settings = settings_from_mapping(extra, "--set", settings)
     building = generate_small_building(0)
     classes = np.array(sorted(building.classes), np.uint8)
     loc = None
-    for seed in range(args.seeds):
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
         seq = simulate_sequence(building, seed=100 + seed, num_frames=args.frames)
         labels = seq.label
         rng = np.random.default_rng(seed)
@@ -69,6 +80,7 @@ def main() -> None:
                     "mode": args.mode,
                     "seed": seed,
                     "labels": args.labels,
+                    "set": extra,
                     "convergence_frame": frame,
                     "convergence_update": None if frame is None else int(updates[frame]),
                     "final_error_m": round(float(error[-1]), 3),

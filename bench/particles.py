@@ -41,6 +41,7 @@ from sedar_jax.api import Localiser
 from sedar_jax.config import MODES, RAY_METHODS, Settings
 from sedar_jax.io.maps import FREE, OCCUPIED, SemanticMap, load_map
 from sedar_jax.pf.filter import FrameInput
+from sedar_jax.pf.sensors import beam_tables
 from sedar_jax.sim.office import default_office_path
 from sedar_jax.sim.simulate import simulate_sequence
 
@@ -103,13 +104,19 @@ def bench_jax(
         jnp.asarray(True),
     )
     key = jax.random.key(1)
+    # A run builds the per-cell beam scores once (filter.build_run); time them apart.
+    make_tables = jax.jit(beam_tables, static_argnums=2)
+    _, tables_times = timed(
+        lambda: jax.block_until_ready(make_tables(loc.fields, loc.params, loc.config)), repeats
+    )
+    tables = make_tables(loc.fields, loc.params, loc.config)
 
     def call() -> Any:
-        return jax.block_until_ready(loc._step(key, state, frame, loc.fields, loc.params))
+        return jax.block_until_ready(loc._step(key, state, frame, loc.fields, loc.params, tables))
 
     first, times = timed(call, repeats)
     _, info = call()
-    compiled = loc._step.lower(key, state, frame, loc.fields, loc.params).compile()
+    compiled = loc._step.lower(key, state, frame, loc.fields, loc.params, tables).compile()
     try:
         mem = compiled.memory_analysis()
         temp_mb = round(mem.temp_size_in_bytes / 2**20, 1)
@@ -125,6 +132,7 @@ def bench_jax(
         "compile_s": round(first, 2),
         "fields_build_s": round(build_s, 2),
         "median_ms": round(1e3 * median, 2),
+        "tables_ms": round(1e3 * float(np.median(tables_times)), 2),
         "min_ms": round(1e3 * min(times), 2),
         "repeats": repeats,
         "rays_per_s": round(n * k / median) if mode == "rays" else None,

@@ -40,6 +40,7 @@ from sedar_jax.pf.filter import (
     init_gaussian,
     init_global,
 )
+from sedar_jax.pf.ray_lut import attach_first_hit_table
 from sedar_jax.progress import Progress
 
 #: Heading bins of the directional ray clearance table (B bytes per map cell).
@@ -128,6 +129,8 @@ class Localiser:
             semantic_map, init_region, ray_bins=RAY_BINS if directional else 0
         )
         self.fields: MapFields = jax.device_put(fields_np)
+        if self.config.mode == "rays" and self.config.ray_method == "lut":
+            self.fields = attach_first_hit_table(self.fields, self.settings.ray_lut_bins)
         self.params: FilterParams = jax.device_put(
             make_params(self.settings, self.report.class_names, float(range_max), sensor_offset)
         )

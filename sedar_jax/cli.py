@@ -40,6 +40,7 @@ INFO_COLUMNS = (
     "cov_yy",
     "cov_tt",
     "rays_unfinished",
+    "exponent",
     "stamp_gap",
 )
 #: A frame whose stamp step exceeds this many times the median step follows dropped frames.
@@ -95,6 +96,7 @@ def format_info_csv(stamps: np.ndarray, info: dict[str, np.ndarray], covariance:
     writer.writerow(INFO_COLUMNS)
     gaps = stamp_gaps(stamps)
     unfinished = info.get("rays_unfinished", np.zeros(len(stamps), np.int32))
+    exponent = info.get("exponent", np.zeros(len(stamps), np.float32))
     for t in range(len(stamps)):
         c = covariance[t]
         writer.writerow(
@@ -115,6 +117,7 @@ def format_info_csv(stamps: np.ndarray, info: dict[str, np.ndarray], covariance:
                 f"{c[1, 1]:.6g}",
                 f"{c[2, 2]:.6g}",
                 int(unfinished[t]),
+                f"{exponent[t]:.4g}",
                 int(gaps[t]),
             ]
         )

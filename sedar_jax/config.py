@@ -35,7 +35,7 @@ MOTION_MODELS = ("differential", "omni")
 BEAM_AGGREGATIONS = ("product", "amcl-cubes")
 RESAMPLERS = ("systematic", "stratified", "multinomial")
 #: Ray casters of ``rays`` mode (see :mod:`sedar_jax.pf.raycast`); the first two are exact.
-RAY_METHODS = ("march", "directional")
+RAY_METHODS = ("march", "directional", "lut")
 
 #: nav2 AMCL parameters that exist there but have no meaning here (warned, then ignored).
 NAV2_IGNORED = frozenset(
@@ -108,9 +108,11 @@ class Settings:
     sigma_label: dict = field(default_factory=dict)
     beam_aggregation: str = "product"
     likelihood_exponent: float = 1.0
+    tempering_min_ess: float = 0.0
     ray_max_steps: int = 64
     ray_max_range: float = 10.0
     ray_method: str = "directional"
+    ray_lut_bins: int = 128
     # ours
     kld: bool = True
     resampler: str = "systematic"
@@ -152,6 +154,7 @@ _NON_NEGATIVE = {
 }
 _UNIT_INTERVAL = {
     "likelihood_exponent",
+    "tempering_min_ess",
     "recovery_alpha_slow",
     "recovery_alpha_fast",
     "resample_ess_ratio",
@@ -163,6 +166,7 @@ _POSITIVE_INT = {
     "max_particles",
     "resample_interval",
     "ray_max_steps",
+    "ray_lut_bins",
     "ghost_path_samples",
 }
 _CHOICES = {
@@ -332,7 +336,9 @@ class FilterConfig:
         ray_max_steps: sphere-tracing step budget per ray (``rays`` mode).
         ray_method: ``rays`` mode's caster, one of :data:`RAY_METHODS`: "march" (sphere
             tracing on the isotropic clearance) or "directional" (on the per-heading
-            clearance table ``MapFields.ray_dir``, same hits in fewer steps).
+            clearance table ``MapFields.ray_dir``, same hits in fewer steps) or "lut"
+            (one gather in the first-hit table ``MapFields.ray_lut``: fastest, approximate,
+            see :mod:`sedar_jax.pf.ray_lut`).
         resampler: "systematic", "stratified" or "multinomial".
         resample_interval: resample every n-th filter update.
         cluster_radius: metres; radius of the mean-shift disc of the best cluster.
@@ -385,7 +391,11 @@ class FilterParams(NamedTuple):
         w_occ, w_lbl: f32[] range/label mixture weights of ``range-combined``.
         ghost_factor: f32[] 1/m, eps_g of the ghost-factor prior.
         likelihood_exponent: f32[] in (0, 1]: the scan's log likelihood is multiplied
-            by it (tempering for correlated beams; 1 = plain product).
+            by it (tempering for correlated beams; 1 = plain product); with
+            ``tempering_min_ess`` > 0 it is the largest exponent an update may use.
+        tempering_min_ess: f32[] in [0, 1]: adaptive tempering; each update uses the
+            largest exponent that keeps the ESS at least this share of the ESS before
+            the scan (0 = off: always ``likelihood_exponent``).
         update_min_d, update_min_a: f32[] m / rad, motion needed for a filter update.
         pf_err, pf_z: f32[] KLD sampling error bound and normal quantile (AMCL).
         alpha_slow, alpha_fast: f32[] augmented-MCL averaging rates (0 = off).
@@ -409,6 +419,7 @@ class FilterParams(NamedTuple):
     w_lbl: Any
     ghost_factor: Any
     likelihood_exponent: Any
+    tempering_min_ess: Any
     update_min_d: Any
     update_min_a: Any
     pf_err: Any
@@ -491,6 +502,7 @@ def make_params(
         w_lbl=f32(settings.w_lbl),
         ghost_factor=f32(settings.ghost_factor),
         likelihood_exponent=f32(settings.likelihood_exponent),
+        tempering_min_ess=f32(settings.tempering_min_ess),
         update_min_d=f32(settings.update_min_d),
         update_min_a=f32(settings.update_min_a),
         pf_err=f32(settings.pf_err),

@@ -53,6 +53,9 @@ class MapFields(NamedTuple):
         ray_dir: optional u8[H, W, B] directional clearance of the ray-stopping cells
             (:func:`directional_clearance`, for ``ray_method="directional"``); None
             unless asked for (it costs seconds to build and B bytes per cell).
+        ray_lut: optional u16[H, W, B] first-hit table (:mod:`sedar_jax.pf.ray_lut`,
+            for ``ray_method="lut"``), attached by the caller after building; None
+            otherwise.
     """
 
     resolution: np.ndarray
@@ -67,6 +70,7 @@ class MapFields(NamedTuple):
     ray_dist: np.ndarray
     free_cells: np.ndarray
     ray_dir: np.ndarray | None = None
+    ray_lut: np.ndarray | None = None
 
 
 class FieldsReport(NamedTuple):

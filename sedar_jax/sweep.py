@@ -511,16 +511,20 @@ def build_batched_run(
     return jax.jit(batch)
 
 
-def choose_batch_size(config: FilterConfig, num_frames: int, num_cells: int, num_devices: int = 1) -> int:
+def choose_batch_size(
+    config: FilterConfig, num_frames: int, num_cells: int, num_devices: int = 1, table_cells: int = 0
+) -> int:
     """Cells per chunk that fit a conservative share of device memory.
 
     The estimate: about 24 live f32 temporaries per (particle, beam) during an update
-    (both branches of every cond run under vmap) plus the stacked per-frame infos.
-    Rounded to a multiple of the device count; at most 64 per device.
+    (both branches of every cond run under vmap), the stacked per-frame infos, and each
+    cell's own beam-score tables (``table_cells`` = layers x map cells, f32; see
+    :func:`sedar_jax.pf.sensors.beam_tables`). Rounded to a multiple of the device
+    count; at most 64 per device.
     """
     import jax
 
-    per_cell = config.capacity * max(config.max_beams, 8) * 4 * 24 + num_frames * 4 * 24
+    per_cell = config.capacity * max(config.max_beams, 8) * 4 * 24 + num_frames * 4 * 24 + table_cells * 4
     budget = 1 << 30  # CPU: 1 GiB (shared machines)
     try:
         stats = jax.devices()[0].memory_stats() or {}
@@ -778,8 +782,10 @@ class Chunk:
 
 
 def make_chunks(spec: SweepSpec, cells: list[Cell], todo: set[str], batch_size: int | None,
-                num_devices: int, num_frames: dict[int, int]) -> list[Chunk]:  # fmt: skip
-    """Chunks of the unfinished cells; a group's chunks all have one batch size."""
+                num_devices: int, num_frames: dict[int, int],
+                table_cells: dict[int, int] | None = None) -> list[Chunk]:  # fmt: skip
+    """Chunks of the unfinished cells; a group's chunks all have one batch size.
+    ``table_cells``: per sequence, layers x map cells of its beam-score tables."""
     chunks = []
     for gi, (_key, members) in enumerate(group_cells(cells).items()):
         pending = [c for c in members if c.cell_id in todo]
@@ -787,8 +793,9 @@ def make_chunks(spec: SweepSpec, cells: list[Cell], todo: set[str], batch_size: 
             continue
         size = batch_size or spec.batch_size
         if size is None:
+            si = members[0].sequence
             size = choose_batch_size(
-                members[0].config, num_frames[members[0].sequence], len(members), num_devices
+                members[0].config, num_frames[si], len(members), num_devices, (table_cells or {}).get(si, 0)
             )
         size = max(num_devices, math.ceil(size / num_devices) * num_devices)
         # Every chunk of a group has the same size (one compile); no larger than needed.
@@ -898,11 +905,14 @@ def run_sweep(
     cells = plan_cells(spec)
     todo = {c.cell_id for c in cells} - table.done
     worker = Worker(spec, out / "sequences") if executor == "local" else None
-    frames = {}
+    frames, table_cells = {}, {}
     for si, seq in enumerate(spec.sequences):
         frames[si] = seq.frames or (worker.sequence(si).num_frames if worker else 600)
+        if worker:
+            semantic_map = worker.sequence(si).map
+            table_cells[si] = (len(semantic_map.classes) + 1) * semantic_map.occupancy.size
     num_devices = len(jax.devices()) if executor == "local" else 1
-    chunks = make_chunks(spec, cells, todo, batch_size, num_devices, frames)
+    chunks = make_chunks(spec, cells, todo, batch_size, num_devices, frames, table_cells)
     if max_chunks is not None:
         chunks = chunks[:max_chunks]
     total = sum(len(c.cell_ids) for c in chunks)

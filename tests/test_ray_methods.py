@@ -1,6 +1,11 @@
-"""ray_method="directional": the directional clearance table is a true lower bound, and
+"""Ray methods against the exact DDA oracle.
+
+ray_method="directional": the directional clearance table is a true lower bound, and
 the march on it finds the exact DDA oracle's stopping cell as the isotropic march does
-(>= 99.9 % of hits, disagreements only where a ray grazes a corner)."""
+(>= 99.9 % of hits, disagreements only where a ray grazes a corner).
+
+ray_method="lut": the first-hit table is exact on the rays it stores and near the
+exact hit on any other ray."""
 
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ import tiny_maps
 from oracle import dda, oracle_fields
 
 from sedar_jax.fields import DIR_SCALE, DIR_STOP, build_fields, directional_clearance
+from sedar_jax.pf.ray_lut import bin_centres, build_first_hit_table, lookup_rays
 from sedar_jax.pf.raycast import cast_rays, default_stages
 
 NUM_RAYS = 4000
@@ -114,3 +120,79 @@ def test_directional_march_hits_the_oracle_cell(name: str) -> None:
     agree = (hit == hit_m) & (~hit | (flat == flat_m))
     assert agree.mean() >= 0.999
     assert unfinished <= unfinished_m
+
+
+# ray_method="lut": the first-hit table is exact for the rays it stores (cell centre,
+# bin centre) and an approximation for any other ray.
+
+
+def _lut_for(name: str, num_bins: int) -> tuple:
+    semantic_map = MAPS[name]()
+    fields_np, _ = build_fields(semantic_map)
+    fields = jax.device_put(fields_np)
+    table, unfinished = build_first_hit_table(fields, num_bins, chunk=1 << 14)
+    return semantic_map, fields, table, unfinished
+
+
+def _oracle_cells(stop: np.ndarray, u0, v0, du, dv, max_cells: float) -> tuple[np.ndarray, ...]:
+    width = stop.shape[1]
+    ref = [
+        dda(stop, float(a), float(b), float(c), float(d), max_cells)
+        for a, b, c, d in zip(u0, v0, du, dv, strict=True)
+    ]
+    kind = np.array([r.kind for r in ref])
+    cell = np.array([r.row * width + r.col for r in ref])
+    gap = np.array([r.min_tie_gap for r in ref])
+    return kind == "hit", cell, gap
+
+
+@pytest.mark.parametrize("name", sorted(MAPS))
+def test_lut_is_exact_on_the_rays_it_stores(name: str) -> None:
+    num_bins = 32
+    semantic_map, fields, table, unfinished = _lut_for(name, num_bins)
+    stop = oracle_fields(semantic_map).stop
+    height, width = stop.shape
+    assert table.shape == (height, width, num_bins) and table.dtype == np.uint16
+    assert unfinished == 0
+    rng = np.random.default_rng(2)
+    rows, cols = np.nonzero(~stop)
+    pick = rng.integers(0, len(rows), NUM_RAYS)
+    b = rng.integers(0, num_bins, NUM_RAYS)
+    angle = bin_centres(num_bins)[b]
+    u0 = (cols[pick] + 0.5).astype(np.float32)
+    v0 = (height - 1 - rows[pick] + 0.5).astype(np.float32)
+    max_cells = 1e6
+    flat, hit = jax.jit(lookup_rays)(fields, jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
+                                     jnp.asarray(angle, jnp.float32), jnp.float32(max_cells))  # fmt: skip
+    flat, hit = np.asarray(flat), np.asarray(hit)
+    du, dv = np.cos(angle).astype(np.float32), np.sin(angle).astype(np.float32)
+    is_hit, cell, gap = _oracle_cells(stop, u0, v0, du, dv, max_cells=max_cells)
+    assert is_hit.sum() > 1000
+    same = is_hit & hit & (flat == cell)
+    assert same.sum() / is_hit.sum() >= 0.999
+    assert np.all(gap[is_hit & ~same] < CORNER_GAP)
+    # every decoded hit lies on a stopping cell; leaving the map is a miss
+    assert np.all(stop.reshape(-1)[flat[hit]])
+    assert not np.any(hit[~is_hit] & (gap[~is_hit] >= CORNER_GAP))
+
+
+@pytest.mark.parametrize("name", sorted(MAPS))
+def test_lut_approximates_any_ray(name: str) -> None:
+    """Origins rounded to the cell centre (<= 0.71 cells) and headings to the bin centre
+    (<= half a bin): hits land near the exact ones, mostly on the same class."""
+    num_bins = 128
+    semantic_map, fields, table, _ = _lut_for(name, num_bins)
+    stop = oracle_fields(semantic_map).stop
+    width = stop.shape[1]
+    u0, v0, du, dv, angle = _rays(stop, 3)
+    max_cells = 10.0 / float(semantic_map.resolution)
+    flat, hit = jax.jit(lookup_rays)(fields, jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
+                                     jnp.asarray(angle, jnp.float32), jnp.float32(max_cells))  # fmt: skip
+    flat, hit = np.asarray(flat), np.asarray(hit)
+    is_hit, cell, _ = _oracle_cells(stop, u0, v0, du, dv, max_cells=max_cells)
+    both = is_hit & hit
+    assert both.sum() >= 0.97 * is_hit.sum()
+    apart = np.maximum(np.abs(flat // width - cell // width), np.abs(flat % width - cell % width))
+    labels = semantic_map.labels.reshape(-1)
+    assert np.mean(apart[both] <= 2) >= 0.95, np.bincount(np.minimum(apart[both], 9))
+    assert np.mean(labels[flat[both]] == labels[cell[both]]) >= 0.9

@@ -17,7 +17,7 @@ from sedar_jax.config import RESAMPLERS, Settings
 from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.resample import RESAMPLERS as RESAMPLER_FNS
-from sedar_jax.pf.resample import _search, normalise_log_weights
+from sedar_jax.pf.resample import _search, adaptive_exponent, normalise_log_weights
 
 NUM_KEYS = 4000
 SIGMAS = 5.0
@@ -246,3 +246,44 @@ def test_circular_mean_across_pi() -> None:
     mean = float(est.pose[2])
     assert abs((mean - np.pi + np.pi) % (2 * np.pi) - np.pi) < 0.01
     assert float(est.covariance[2, 2]) == pytest.approx(0.05**2, rel=0.2)
+
+
+def _ess(log_w: np.ndarray) -> float:
+    w = np.exp(log_w - log_w.max())
+    return float(w.sum() ** 2 / (w * w).sum())
+
+
+def test_adaptive_exponent_keeps_the_requested_ess() -> None:
+    rng = np.random.default_rng(5)
+    num = 2000
+    prior = np.full(num, -math.log(num), np.float32)
+    # a sharp scan: log likelihoods spread over hundreds of nats (60 correlated beams)
+    log_lik = (-rng.gamma(2.0, 60.0, num)).astype(np.float32)
+    assert _ess(log_lik) < 5  # the plain product collapses the cloud
+    prior_j, lik_j = jnp.asarray(prior), jnp.asarray(log_lik)
+    beta = float(adaptive_exponent(prior_j, lik_j, jnp.float32(1.0), jnp.float32(0.5)))
+    assert 0.0 < beta < 1.0
+    assert _ess(beta * log_lik) >= 0.5 * num * (1 - 1e-3)
+    # the largest such exponent (to the bisection's resolution)
+    assert _ess(min(1.0, beta * 1.01 + 1e-6) * log_lik) < 0.5 * num * 1.01
+    # ratio 0 is "off": the maximum exponent, whatever the scan
+    off = adaptive_exponent(jnp.asarray(prior), jnp.asarray(log_lik), jnp.float32(0.3), jnp.float32(0.0))
+    assert float(off) == pytest.approx(0.3)
+    # a scan the cloud absorbs (a tracked robot) gets the maximum exponent
+    mild = (-rng.uniform(0, 0.01, num)).astype(np.float32)
+    full = adaptive_exponent(jnp.asarray(prior), jnp.asarray(mild), jnp.float32(1.0), jnp.float32(0.5))
+    assert float(full) == 1.0
+
+
+def test_adaptive_exponent_is_finite_on_degenerate_scans() -> None:
+    num = 64
+    prior = jnp.full(num, -math.log(num), jnp.float32)
+    dead = jnp.full(num, -jnp.inf, jnp.float32)  # every particle impossible
+    one = dead.at[3].set(0.0)  # a single survivor
+    for log_lik in (dead, one):
+        beta = float(adaptive_exponent(prior, log_lik, jnp.float32(1.0), jnp.float32(0.5)))
+        assert math.isfinite(beta) and 0.0 < beta <= 1.0
+    # inactive slots (-inf prior weight) do not count
+    half = prior.at[32:].set(-jnp.inf)
+    beta = float(adaptive_exponent(half, jnp.zeros(num), jnp.float32(1.0), jnp.float32(0.9)))
+    assert beta == 1.0

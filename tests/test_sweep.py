@@ -38,6 +38,18 @@ from sedar_jax.sweep import (
 
 REPO = Path(__file__).resolve().parents[1]
 METRICS = ("aligned_rmse", "unaligned_rmse", "unaligned_max", "convergence_frame", "updates", "success_1m")
+FLOAT_METRICS = ("aligned_rmse", "unaligned_rmse", "unaligned_max")
+
+
+def assert_same_metrics(row: dict[str, str], reference: dict[str, str]) -> None:
+    """The same cell run in another chunk: counts and flags equal, errors equal up to
+    float32 rounding (XLA vectorises a batch of 1 and of 4 differently, which can move
+    a transcendental's last bit and so a pose's)."""
+    for key in METRICS:
+        if key in FLOAT_METRICS:
+            np.testing.assert_allclose(float(row[key]), float(reference[key]), rtol=1e-6, err_msg=key)
+        else:
+            assert row[key] == reference[key], (key, row["cell_id"])
 
 
 def curved_run(num_frames: int = 24, seed: int = 0) -> Sequence:
@@ -212,8 +224,7 @@ def test_sigkill_mid_sweep_loses_only_cells_in_flight(
     shared = [r for r in rows if r["cell_id"] in reference]
     assert len(shared) == 4  # seeds 0 and 1: the same cells as the uninterrupted run
     for r in shared:
-        for key in METRICS:
-            assert r[key] == reference[r["cell_id"]][key], (key, r["cell_id"])
+        assert_same_metrics(r, reference[r["cell_id"]])
 
 
 def test_report_tables_and_plot(workdir: Path, local_rows: list[dict[str, str]], capsys) -> None:
@@ -260,6 +271,5 @@ def test_ray_executor_gives_the_local_rows(workdir: Path, local_rows: list[dict[
     reference = _by_id(local_rows)
     assert set(rows) == set(reference)
     for cid, r in rows.items():
-        for key in METRICS:
-            assert r[key] == reference[cid][key], (key, cid)
+        assert_same_metrics(r, reference[cid])
     assert len(list((workdir / "ray" / "estimates").glob("*.tum"))) == 4

@@ -34,8 +34,8 @@ from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
 from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path
-from sedar_jax.pf.resample import RESAMPLERS, effective_sample_size, normalise_log_weights
-from sedar_jax.pf.sensors import Scan, beam_indices, count_terms, log_likelihoods
+from sedar_jax.pf.resample import RESAMPLERS, adaptive_exponent, effective_sample_size, normalise_log_weights
+from sedar_jax.pf.sensors import BeamTables, Scan, beam_indices, beam_tables, count_terms, log_likelihoods
 
 
 class FilterState(NamedTuple):
@@ -104,6 +104,7 @@ class StepInfo(NamedTuple):
         log_mean_likelihood: f32[] log of the weighted mean likelihood (model evidence).
         rays_unfinished: i32[] rays (``rays`` mode) that ran out of step budget and
             scored as misses.
+        exponent: f32[] the tempering exponent the update used (0 without an update).
     """
 
     pose: Array
@@ -120,6 +121,7 @@ class StepInfo(NamedTuple):
     inject_prob: Array
     log_mean_likelihood: Array
     rays_unfinished: Array
+    exponent: Array
 
 
 def _pad(values: Array, length: int, fill: float) -> Array:
@@ -217,7 +219,9 @@ def _gated(acc: Array, params: FilterParams) -> Array:
 
 
 def build_step(config: FilterConfig, bearing: Array) -> Callable:
-    """Make ``step(key, state, frame, fields, params) -> (state, info)`` for ``config``.
+    """Make ``step(key, state, frame, fields, params[, tables]) -> (state, info)`` for
+    ``config``. ``tables`` are :func:`~sedar_jax.pf.sensors.beam_tables` of the same
+    params; when omitted the step builds them (a run builds them once instead).
 
     Args:
         config: static configuration.
@@ -278,6 +282,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         scan: Scan,
         fields: MapFields,
         params: FilterParams,
+        tables: BeamTables,
     ) -> tuple[FilterState, tuple]:
         """The filter update on the first ``size`` slots (all live ones); resampling
         refills the whole capacity."""
@@ -285,11 +290,15 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         state = state._replace(pose=state.pose[:size], log_weight=state.log_weight[:size])
         active = _active_mask(size, state.num_active)
         moved, log_prior = motion_and_prior(k_motion, state, acc, fields, params)
-        log_lik, rays_unfinished = log_likelihoods(fields, params, moved, scan, config)
+        log_lik, rays_unfinished = log_likelihoods(fields, params, moved, scan, config, tables)
         # Tempering: 60 columns of one camera are far from independent, and their plain
         # product makes the weights collapse onto a handful of particles at once.
-        log_lik = params.likelihood_exponent * log_lik
         log_lik = jnp.where(jnp.isnan(log_lik), -jnp.inf, log_lik)
+        log_prior_w = jnp.where(active, state.log_weight + log_prior, -jnp.inf)
+        exponent = adaptive_exponent(
+            log_prior_w, log_lik, params.likelihood_exponent, params.tempering_min_ess
+        )
+        log_lik = jnp.where(jnp.isneginf(log_lik), -jnp.inf, exponent * log_lik)
         log_w_unnorm = state.log_weight + log_prior + log_lik
         log_w, fell_back = normalise_log_weights(log_w_unnorm, active)
 
@@ -337,23 +346,35 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
             covariance=est.covariance,
             cluster_weight=est.weight,
         )
-        extra = (do_resample, ess, fell_back, inject_prob, log_w_avg, rays_unfinished)
+        extra = (do_resample, ess, fell_back, inject_prob, log_w_avg, rays_unfinished, exponent)
         return new_state, extra
 
     tiers = kld_tiers(config)
 
     def update(
-        key: Array, state: FilterState, acc: Array, scan: Scan, fields: MapFields, params: FilterParams
+        key: Array,
+        state: FilterState,
+        acc: Array,
+        scan: Scan,
+        fields: MapFields,
+        params: FilterParams,
+        tables: BeamTables,
     ) -> tuple[FilterState, tuple]:
         if len(tiers) == 1:
-            return update_prefix(capacity, key, state, acc, scan, fields, params)
+            return update_prefix(capacity, key, state, acc, scan, fields, params, tables)
         # The smallest tier that holds every live particle (tiers are decreasing).
         tier = jnp.sum(jnp.asarray(tiers) >= state.num_active) - 1
         branches = [functools.partial(update_prefix, size) for size in tiers]
-        return jax.lax.switch(tier, branches, key, state, acc, scan, fields, params)
+        return jax.lax.switch(tier, branches, key, state, acc, scan, fields, params, tables)
 
     def skip(
-        key: Array, state: FilterState, acc: Array, scan: Scan, fields: MapFields, params: FilterParams
+        key: Array,
+        state: FilterState,
+        acc: Array,
+        scan: Scan,
+        fields: MapFields,
+        params: FilterParams,
+        tables: BeamTables,
     ) -> tuple[FilterState, tuple]:
         ess = effective_sample_size(state.log_weight)
         extra = (
@@ -363,12 +384,20 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
             jnp.float32(0.0),
             jnp.float32(jnp.nan),
             jnp.int32(0),
+            jnp.float32(0.0),
         )
         return state._replace(odom_since_update=acc), extra
 
     def step(
-        key: Array, state: FilterState, frame: FrameInput, fields: MapFields, params: FilterParams
+        key: Array,
+        state: FilterState,
+        frame: FrameInput,
+        fields: MapFields,
+        params: FilterParams,
+        tables: BeamTables | None = None,
     ) -> tuple[FilterState, StepInfo]:
+        if tables is None:
+            tables = beam_tables(fields, params, config)
         delta = jnp.where(jnp.isfinite(frame.odom_delta), frame.odom_delta, 0.0).astype(jnp.float32)
         jump = (
             (jnp.hypot(delta[0], delta[1]) > params.odom_jump_d)
@@ -384,8 +413,8 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
             range=frame.range[indices].astype(jnp.float32),
         )
         do_update = frame.force_update | _gated(acc, params)
-        new_state, (resampled, ess, fell_back, inject_prob, log_avg, unfinished) = jax.lax.cond(
-            do_update, update, skip, key, state, acc, scan, fields, params
+        new_state, (resampled, ess, fell_back, inject_prob, log_avg, unfinished, exponent) = jax.lax.cond(
+            do_update, update, skip, key, state, acc, scan, fields, params, tables
         )
         cov = new_state.covariance
         localised = (
@@ -410,6 +439,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
             inject_prob=inject_prob,
             log_mean_likelihood=log_avg,
             rays_unfinished=unfinished,
+            exponent=exponent,
         )
         return new_state, info
 
@@ -428,9 +458,12 @@ def build_run(config: FilterConfig, bearing: Array) -> Callable:
     def run(
         keys: Array, state: FilterState, frames: FrameInput, fields: MapFields, params: FilterParams
     ) -> tuple[FilterState, StepInfo]:
+        # The per-cell beam scores depend on the params only: built once per run.
+        tables = beam_tables(fields, params, config)
+
         def body(carry: FilterState, xs: tuple[Array, FrameInput]) -> tuple[FilterState, StepInfo]:
             k, frame = xs
-            return step(k, carry, frame, fields, params)
+            return step(k, carry, frame, fields, params, tables)
 
         return jax.lax.scan(body, state, (keys, frames))
 

@@ -42,6 +42,51 @@ def effective_sample_size(log_w: Array) -> Array:
     return jnp.exp(-jax.nn.logsumexp(2.0 * log_w))
 
 
+def adaptive_exponent(
+    log_prior_w: Array,
+    log_lik: Array,
+    max_exponent: Array,
+    min_ess_ratio: Array,
+    iterations: int = 12,
+) -> Array:
+    """The largest tempering exponent beta in (0, ``max_exponent``] whose reweighting
+    keeps the effective sample size at least ``min_ess_ratio`` times the ESS of the
+    weights before the scan (bisection; the conditional-ESS rule of adaptive SMC).
+
+    A scan whose likelihood would collapse the cloud onto a few particles is applied
+    in part; one that the cloud can absorb (a tracked robot) gets ``max_exponent``.
+    ``min_ess_ratio = 0`` always gives ``max_exponent``. The smallest beta tried is
+    ``max_exponent / 2**iterations``: some of every scan is always applied.
+
+    Args:
+        log_prior_w: f32[N] log weights before the scan (-inf = inactive).
+        log_lik: f32[N] the scan's log likelihoods (-inf allowed, no NaN).
+        max_exponent, min_ess_ratio: f32[].
+
+    Returns:
+        f32[] beta.
+    """
+
+    def ess(beta: Array) -> Array:
+        tempered = jnp.where(jnp.isneginf(log_lik), -jnp.inf, beta * log_lik)
+        log_w = log_prior_w + tempered
+        log_total = jax.nn.logsumexp(log_w)
+        value = jnp.exp(2.0 * log_total - jax.nn.logsumexp(2.0 * log_w))
+        return jnp.where(jnp.isfinite(value), value, 0.0)
+
+    target = min_ess_ratio * ess(jnp.float32(0.0))
+
+    def bisect(_: int, bounds: tuple[Array, Array]) -> tuple[Array, Array]:
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        ok = ess(mid) >= target
+        return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
+
+    floor = max_exponent / (2.0**iterations)
+    lo, _ = jax.lax.fori_loop(0, iterations, bisect, (floor, max_exponent))
+    return jnp.where(ess(max_exponent) >= target, max_exponent, lo)
+
+
 def _search(log_w: Array, queries: Array) -> Array:
     cdf = jnp.cumsum(jnp.exp(log_w))
     cdf = cdf / cdf[-1]

@@ -1,4 +1,4 @@
-"""SeDAR sensor models, each written for one particle, all in log space.
+"""SeDAR sensor models for a batch of particles, all in log space.
 
 A scan is K columns, each (bearing, label, range): label 0 carries no label term and a
 NaN range (or one at/over ``range_max``) carries no range term. Per-beam likelihoods
@@ -16,13 +16,16 @@ with d the (capped) distance-field value at the beam's end:
   or passes ``ray_max_range`` scores the capped (worst) distance, never "no term":
   otherwise particles looking out of the building would be rewarded.
 
+Each beam's likelihood depends only on the cell it ends in and its label, so the
+mixtures are tabulated per cell once per run (:func:`beam_tables`) and a beam costs one
+gather; everything is written for the whole batch of particles at once.
+
 Beams combine as a product (sum of logs) by default; ``amcl-cubes`` copies AMCL's ad-hoc
 ``1 + sum(p^3)`` on purpose, for like-for-like comparisons with the peer.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -32,7 +35,9 @@ from jax import Array
 
 from sedar_jax.config import FilterConfig, FilterParams
 from sedar_jax.fields import MapFields
-from sedar_jax.pf.geometry import compose, lookup, world_to_cell, world_to_map_frame
+from sedar_jax.pf.geometry import compose, map_frame_to_cell, world_to_map_frame
+
+RANGE_MODES = ("amcl", "range-label", "range-combined")
 
 
 class Scan(NamedTuple):
@@ -76,13 +81,6 @@ def label_sigmas(fields: MapFields, params: FilterParams) -> Array:
     return jnp.where(jnp.isnan(params.sigma_label), derived, params.sigma_label)
 
 
-def _beam_directions(sensor_pose: Array, scan: Scan) -> tuple[Array, Array]:
-    """World-frame unit directions f32[K] of each beam (angle-sum identity: the bearing
-    trig is precomputed once per scan, only the heading's is per particle)."""
-    c, s = jnp.cos(sensor_pose[2]), jnp.sin(sensor_pose[2])
-    return c * scan.cos_bearing - s * scan.sin_bearing, s * scan.cos_bearing + c * scan.sin_bearing
-
-
 def _label_slots(fields: MapFields, scan: Scan) -> tuple[Array, Array]:
     """Slot per beam and whether the beam carries a label term."""
     slot = fields.slot_of_id[jnp.clip(scan.label, 0, 255)]
@@ -90,110 +88,143 @@ def _label_slots(fields: MapFields, scan: Scan) -> tuple[Array, Array]:
     return jnp.maximum(slot, 0), has_label
 
 
-def _range_endpoints(sensor_pose: Array, scan: Scan, params: FilterParams) -> tuple[Array, Array, Array]:
-    """Endpoint cells of ranged beams: (x, y, has_range)."""
-    has_range = jnp.isfinite(scan.range) & (scan.range < params.range_max) & (scan.range >= 0)
-    r = jnp.where(has_range, scan.range, 0.0)
-    dx, dy = _beam_directions(sensor_pose, scan)
-    return sensor_pose[0] + r * dx, sensor_pose[1] + r * dy, has_range
+class BeamTables(NamedTuple):
+    """Every beam score a range endpoint or a ray hit can get, tabulated per cell.
+
+    A beam's likelihood depends only on the cell it ends in and the observed label, and
+    the parameters do not change during a run, so the mixture (and its log) is evaluated
+    once per cell and layer rather than once per particle and beam; a beam is then one
+    gather. Layer ``l < L`` scores a beam observing class slot l, layer L a ranged beam
+    without a label term. ``amcl`` has a single layer (the occupancy field). Scores are
+    ``log p`` for the product aggregation and ``p^3`` for ``amcl-cubes``.
+
+    Attributes:
+        score: f32[layers, H * W] score of a beam ending in each cell (flat image order).
+        outside: f32[layers] score of a beam ending off the map or missing (distance =
+            the cap ``laser_likelihood_max_dist``).
+    """
+
+    score: Array
+    outside: Array
 
 
-def _capped_lookup(fields: MapFields, grid: Array, x: Array, y: Array, cap: Array) -> Array:
-    row, col, inside = world_to_cell(fields, x, y)
-    return jnp.minimum(lookup(grid, row, col, inside, cap), cap)
+def _mixture(distance: Array, sigma: Array, params: FilterParams) -> Array:
+    """AMCL's per-beam likelihood of a capped distance (m)."""
+    return params.z_hit * _gauss(distance, sigma) + params.z_rand / params.range_max
 
 
-def _label_distance(
-    fields: MapFields, slot: Array, row: Array, col: Array, inside: Array, cap: Array
+def beam_tables(fields: MapFields, params: FilterParams, config: FilterConfig) -> BeamTables:
+    """The :class:`BeamTables` of ``config.mode`` (cost: layers x H x W mixtures)."""
+    cap = params.max_dist
+    occ = jnp.minimum(fields.occ_dist.reshape(1, -1), cap)
+    p_occ = _mixture(occ, params.sigma_hit, params)
+    p_occ = jnp.concatenate([p_occ, _mixture(cap, params.sigma_hit, params)[None, None]], axis=1)
+    if config.mode == "amcl":
+        p = p_occ
+    else:
+        num_slots = fields.label_dist.shape[0]
+        sigma = label_sigmas(fields, params)[:, None]
+        lbl = jnp.minimum(fields.label_dist.reshape(num_slots, -1), cap)
+        p_lbl = jnp.concatenate([_mixture(lbl, sigma, params), _mixture(cap, sigma, params)], axis=1)
+        if config.mode == "range-combined":
+            p_lbl = params.w_occ * p_occ + params.w_lbl * p_lbl
+        p = jnp.concatenate([p_lbl, p_occ], axis=0)
+    score = jnp.log(p) if config.beam_aggregation == "product" else p * p * p
+    return BeamTables(score[:, :-1], score[:, -1])
+
+
+def _gather_scores(tables: BeamTables, layer: Array, flat_index: Array, inside: Array) -> Array:
+    """Score of beams (any shape) in ``layer`` ending in ``flat_index`` (if ``inside``)."""
+    num_cells = tables.score.shape[1]
+    value = tables.score.reshape(-1)[layer * num_cells + flat_index]
+    return jnp.where(inside, value, tables.outside[layer])
+
+
+def _sensor_frames(
+    fields: MapFields, params: FilterParams, poses: Array
+) -> tuple[Array, Array, Array, Array]:
+    """Per particle: sensor position (u0, v0) in cells from the map's lower-left corner
+    and the cos/sin of its heading in the map frame, each f32[N], materialised."""
+    from sedar_jax.pf.raycast import materialise
+
+    sensor = jax.vmap(compose, in_axes=(0, None))(poses, params.sensor_offset)
+    u0, v0 = world_to_map_frame(fields, sensor[:, 0], sensor[:, 1])
+    heading = sensor[:, 2] - fields.origin[2]
+    # Computed once into memory: otherwise XLA CPU recomputes the particle's trig in
+    # every beam that uses it (see raycast.materialise).
+    return materialise(u0, v0, jnp.cos(heading), jnp.sin(heading))
+
+
+def _beam_grid(u0: Array, v0: Array, c: Array, s: Array, scan: Scan) -> tuple[Array, Array]:
+    """Map-frame unit directions f32[N, K] of every particle's beams (angle-sum
+    identity: the bearings' trig is per scan, the heading's per particle)."""
+    du = c[:, None] * scan.cos_bearing[None, :] - s[:, None] * scan.sin_bearing[None, :]
+    dv = s[:, None] * scan.cos_bearing[None, :] + c[:, None] * scan.sin_bearing[None, :]
+    return du, dv
+
+
+def range_log_likelihoods(
+    fields: MapFields,
+    params: FilterParams,
+    poses: Array,
+    scan: Scan,
+    config: FilterConfig,
+    tables: BeamTables,
 ) -> Array:
+    """Range modes (``amcl``, ``range-label``, ``range-combined``) for a batch of
+    particles ``poses`` f32[N, 3]: f32[N] log likelihoods (before tempering)."""
+    has_range = jnp.isfinite(scan.range) & (scan.range < params.range_max) & (scan.range >= 0)
+    r_cells = jnp.where(has_range, scan.range, 0.0) / fields.resolution
+    u0, v0, c, s = _sensor_frames(fields, params, poses)
+    du, dv = _beam_grid(u0, v0, c, s, scan)
+    row, col, inside = map_frame_to_cell(
+        fields, u0[:, None] + r_cells[None, :] * du, v0[:, None] + r_cells[None, :] * dv
+    )
     height, width = fields.occ_dist.shape
-    d = fields.label_dist[slot, jnp.clip(row, 0, height - 1), jnp.clip(col, 0, width - 1)]
-    return jnp.minimum(jnp.where(inside, d, cap), cap)
-
-
-def beams_amcl(
-    fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan, config: FilterConfig
-) -> tuple[Array, Array]:
-    """Per-beam likelihood f32[K] and validity bool[K] of AMCL's likelihood field."""
-    x, y, has_range = _range_endpoints(sensor_pose, scan, params)
-    d = _capped_lookup(fields, fields.occ_dist, x, y, params.max_dist)
-    p = params.z_hit * _gauss(d, params.sigma_hit) + params.z_rand / params.range_max
-    return p, has_range
-
-
-def _label_beam_terms(fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan):
-    x, y, has_range = _range_endpoints(sensor_pose, scan, params)
-    slot, has_label = _label_slots(fields, scan)
-    row, col, inside = world_to_cell(fields, x, y)
-    d = _label_distance(fields, slot, row, col, inside, params.max_dist)
-    sigma = label_sigmas(fields, params)[slot]
-    p = params.z_hit * _gauss(d, sigma) + params.z_rand / params.range_max
-    return p, has_range, has_label
-
-
-def beams_range_label(
-    fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan, config: FilterConfig
-) -> tuple[Array, Array]:
-    """Range endpoint scored in the observed label's field (paper: w_occ 0, w_lbl 1)."""
-    p, has_range, has_label = _label_beam_terms(fields, params, sensor_pose, scan)
-    return p, has_range & has_label
-
-
-def beams_range_combined(
-    fields: MapFields, params: FilterParams, sensor_pose: Array, scan: Scan, config: FilterConfig
-) -> tuple[Array, Array]:
-    """``w_occ * p_range + w_lbl * p_label`` per ranged beam (p_range alone without a label)."""
-    p_range, has_range = beams_amcl(fields, params, sensor_pose, scan, config)
-    p_label, _, has_label = _label_beam_terms(fields, params, sensor_pose, scan)
-    mixed = params.w_occ * p_range + params.w_lbl * p_label
-    return jnp.where(has_label, mixed, p_range), has_range
-
-
-def ray_origins(fields: MapFields, params: FilterParams, pose: Array, scan: Scan) -> tuple[Array, ...]:
-    """Map-frame origin and directions (cells) of one particle's K rays."""
-    sensor_pose = compose(pose, params.sensor_offset)
-    dx, dy = _beam_directions(sensor_pose, scan)
-    u0, v0 = world_to_map_frame(fields, sensor_pose[0], sensor_pose[1])
-    cy, sy = jnp.cos(fields.origin[2]), jnp.sin(fields.origin[2])
-    num = dx.shape[0]
-    return jnp.full(num, u0), jnp.full(num, v0), cy * dx + sy * dy, -sy * dx + cy * dy
-
-
-def score_ray_hits(
-    fields: MapFields, params: FilterParams, scan: Scan, flat_index: Array, hit: Array
-) -> tuple[Array, Array]:
-    """Per-beam likelihood of one particle's K ray hits (the observed label's field at
-    the hit cell; the capped worst value for a miss) and validity (has a label)."""
-    slot, has_label = _label_slots(fields, scan)
-    num_cells = fields.occ_dist.size
-    d = fields.label_dist.reshape(-1)[slot * num_cells + flat_index]
-    d = jnp.minimum(jnp.where(hit, d, params.max_dist), params.max_dist)
-    sigma = label_sigmas(fields, params)[slot]
-    p = params.z_hit * _gauss(d, sigma) + params.z_rand / params.range_max
-    return p, has_label
+    flat = jnp.clip(row, 0, height - 1) * width + jnp.clip(col, 0, width - 1)
+    if config.mode == "amcl":
+        layer, valid = jnp.zeros_like(scan.label), has_range
+    else:
+        slot, has_label = _label_slots(fields, scan)
+        num_slots = fields.label_dist.shape[0]
+        layer = jnp.where(has_label, slot, num_slots)
+        valid = has_range & has_label if config.mode == "range-label" else has_range
+    score = _gather_scores(tables, layer[None, :], flat, inside)
+    return aggregate_scores(score, valid[None, :], config.beam_aggregation)
 
 
 def rays_log_likelihoods(
-    fields: MapFields, params: FilterParams, poses: Array, scan: Scan, config: FilterConfig
+    fields: MapFields,
+    params: FilterParams,
+    poses: Array,
+    scan: Scan,
+    config: FilterConfig,
+    tables: BeamTables,
 ) -> tuple[Array, Array]:
-    """``rays`` mode for a batch: f32[N] log likelihoods and the unfinished-ray count.
+    """``rays`` mode for a batch: f32[N] log likelihoods (before tempering) and the
+    unfinished-ray count.
 
-    The per-particle parts (ray set-up, scoring) are vmapped; the march in between runs
-    over all N * K rays at once so that it can compact unfinished rays between stages.
+    The ray set-up is per particle; the march runs over all N * K rays at once so that
+    it can compact unfinished rays between stages. A hit scores the observed label's
+    field at the hit cell; a miss the capped (worst) distance.
     """
-    from sedar_jax.pf.raycast import cast_rays, default_stages, heading_bins, materialise
+    from sedar_jax.pf.raycast import cast_rays, default_stages, heading_bins
 
-    # Per-particle origin and map-frame heading trig, computed once (see materialise):
-    # every ray is then a few multiply-adds (the rotation of ray_origins, folded).
-    sensor = jax.vmap(compose, in_axes=(0, None))(poses, params.sensor_offset)
-    u0p, v0p = world_to_map_frame(fields, sensor[:, 0], sensor[:, 1])
-    heading = sensor[:, 2] - fields.origin[2]
-    u0p, v0p, c, s = materialise(u0p, v0p, jnp.cos(heading), jnp.sin(heading))
-    du = c[:, None] * scan.cos_bearing[None, :] - s[:, None] * scan.sin_bearing[None, :]
-    dv = s[:, None] * scan.cos_bearing[None, :] + c[:, None] * scan.sin_bearing[None, :]
+    u0p, v0p, c, s = _sensor_frames(fields, params, poses)
+    du, dv = _beam_grid(u0p, v0p, c, s, scan)
     u0 = jnp.broadcast_to(u0p[:, None], du.shape)
     v0 = jnp.broadcast_to(v0p[:, None], du.shape)
-    shape = u0.shape
+    slot, has_label = _label_slots(fields, scan)
+    max_cells = params.ray_max_range / fields.resolution
+    if config.ray_method == "lut":
+        from sedar_jax.pf.ray_lut import lookup_rays
+
+        if fields.ray_lut is None:
+            raise ValueError('ray_method="lut" needs MapFields.ray_lut: see sedar_jax.pf.ray_lut')
+        angle = jnp.arctan2(s, c)[:, None] + jnp.arctan2(scan.sin_bearing, scan.cos_bearing)[None, :]
+        flat, hit = lookup_rays(fields, fields.ray_lut, u0, v0, angle, max_cells)
+        score = _gather_scores(tables, slot[None, :], flat, hit)
+        return aggregate_scores(score, has_label[None, :], config.beam_aggregation), jnp.int32(0)
     table = ray_bin = None
     if config.ray_method == "directional":
         if fields.ray_dir is None:
@@ -201,7 +232,8 @@ def rays_log_likelihoods(
                 'ray_method="directional" needs MapFields.ray_dir: build_fields(..., ray_bins=32)'
             )
         table = fields.ray_dir
-        # heading bins from angles (one atan2 per beam, not per ray)
+        # heading bins from angles (one atan2 per particle and one per beam, not per ray)
+        heading = jnp.arctan2(s, c)
         angle = heading[:, None] + jnp.arctan2(scan.sin_bearing, scan.cos_bearing)[None, :]
         ray_bin = heading_bins(angle.reshape(-1), table.shape[-1])
     hits = cast_rays(
@@ -210,65 +242,45 @@ def rays_log_likelihoods(
         v0.reshape(-1),
         du.reshape(-1),
         dv.reshape(-1),
-        params.ray_max_range / fields.resolution,
+        max_cells,
         default_stages(config.ray_max_steps, config.ray_method),
         table,
         ray_bin,
     )
-    p, valid = jax.vmap(score_ray_hits, in_axes=(None, None, None, 0, 0))(
-        fields, params, scan, hits.flat_index.reshape(shape), hits.hit.reshape(shape)
-    )
-    log_lik = jax.vmap(aggregate, in_axes=(0, 0, None))(p, valid, config.beam_aggregation)
-    return log_lik, hits.num_unfinished
+    flat = hits.flat_index.reshape(du.shape)
+    score = _gather_scores(tables, slot[None, :], flat, hits.hit.reshape(du.shape))
+    return aggregate_scores(score, has_label[None, :], config.beam_aggregation), hits.num_unfinished
 
 
-BeamModel = Callable[[MapFields, FilterParams, Array, Scan, FilterConfig], tuple[Array, Array]]
-SENSOR_MODELS: dict[str, BeamModel] = {
-    "amcl": beams_amcl,
-    "range-label": beams_range_label,
-    "range-combined": beams_range_combined,
-}
-"""Range modes, one particle each; ``rays`` is batched (see :func:`rays_log_likelihoods`)."""
-
-
-def get_sensor_model(mode: str) -> BeamModel:
-    """The beam model of ``mode``; ValueError listing the valid names otherwise."""
-    try:
-        return SENSOR_MODELS[mode]
-    except KeyError:
-        valid = ", ".join([*SENSOR_MODELS, "rays"])
-        raise ValueError(f"unknown range sensor mode {mode!r}; valid modes: {valid}") from None
-
-
-def aggregate(p: Array, valid: Array, how: str) -> Array:
-    """Combine per-beam likelihoods into one log likelihood (valid beams only)."""
+def aggregate_scores(score: Array, valid: Array, how: str) -> Array:
+    """Combine per-beam scores f32[..., K] (see :class:`BeamTables`) into log likelihoods
+    f32[...] over the valid beams."""
+    total = jnp.sum(jnp.where(valid, score, 0.0), axis=-1)
     if how == "product":
-        return jnp.sum(jnp.where(valid, jnp.log(p), 0.0))
+        return total
     # AMCL's likelihood_field: p = 1 + sum(pz^3) -- copied from the peer on purpose.
-    return jnp.log1p(jnp.sum(jnp.where(valid, p * p * p, 0.0)))
-
-
-def log_likelihood(
-    fields: MapFields, params: FilterParams, pose: Array, scan: Scan, config: FilterConfig
-) -> Array:
-    """Log likelihood f32[] of ``scan`` for one particle ``pose`` (base, map frame) in a
-    range mode (``amcl``, ``range-label``, ``range-combined``)."""
-    sensor_pose = compose(pose, params.sensor_offset)
-    p, valid = get_sensor_model(config.mode)(fields, params, sensor_pose, scan, config)
-    return aggregate(p, valid, config.beam_aggregation)
+    return jnp.log1p(total)
 
 
 def log_likelihoods(
-    fields: MapFields, params: FilterParams, poses: Array, scan: Scan, config: FilterConfig
+    fields: MapFields,
+    params: FilterParams,
+    poses: Array,
+    scan: Scan,
+    config: FilterConfig,
+    tables: BeamTables | None = None,
 ) -> tuple[Array, Array]:
-    """f32[N] log likelihoods of ``scan`` for particles ``poses`` f32[N, 3], and the
-    number of rays that ran out of steps (always 0 in range modes)."""
+    """f32[N] log likelihoods of ``scan`` for particles ``poses`` f32[N, 3] (base, map
+    frame), before tempering, and the number of rays that ran out of steps (always 0 in
+    range modes). ``tables`` (:func:`beam_tables` of the same params) are built here
+    when not given; a run builds them once."""
+    if tables is None:
+        tables = beam_tables(fields, params, config)
     if config.mode == "rays":
-        return rays_log_likelihoods(fields, params, poses, scan, config)
-    log_lik = jax.vmap(log_likelihood, in_axes=(None, None, 0, None, None))(
-        fields, params, poses, scan, config
-    )
-    return log_lik, jnp.int32(0)
+        return rays_log_likelihoods(fields, params, poses, scan, config, tables)
+    if config.mode not in RANGE_MODES:
+        raise ValueError(f"unknown sensor mode {config.mode!r}; valid modes: {', '.join(RANGE_MODES)}, rays")
+    return range_log_likelihoods(fields, params, poses, scan, config, tables), jnp.int32(0)
 
 
 def count_terms(fields: MapFields, params: FilterParams, scan: Scan, mode: str) -> Array:

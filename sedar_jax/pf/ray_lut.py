@@ -1,0 +1,178 @@
+"""First-hit lookup table: semantic raycasting as one gather (``ray_method="lut"``).
+
+range_libc's "giant lookup table" (and F3Loc's precomputed rays): for every cell and
+every heading bin, the first stopping cell along the ray from the cell's centre in the
+bin's central direction, found once by the exact marcher (:func:`cast_rays`). A query
+then rounds its origin to a cell and its heading to a bin and reads the answer.
+
+That rounding is the price: the origin moves by up to 0.7 cells and the heading by up
+to half a bin (1.4 degrees at 128 bins), so a ray that grazes a corner or ends near a
+label boundary can hit a neighbouring cell. ``bench/ray_agreement.py`` measures how
+often the hit cell differs from the exact traversal; ``march`` and ``directional`` stay
+the exact references.
+
+Storage: u16 per (cell, bin), the distance from the cell centre to the middle of the
+ray's chord through the hit cell, in units of 1 / ``scale`` cells, so that decoding it
+along the bin direction lands inside that cell; ``LUT_MISS`` when the ray leaves the map
+first. ``scale`` is as fine as the map's diagonal allows (at most ``MAX_SCALE``), so
+only chords shorter than about 2 / scale cells (a ray clipping a corner) can decode
+into a neighbour. H x W x B x 2 bytes (the office at 128 bins: 59 MB).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from sedar_jax.fields import MapFields
+from sedar_jax.pf.raycast import cast_rays
+
+LUT_MISS = 65535
+MAX_SCALE = 256.0  # codes per cell, at most
+_MAX_CODE = LUT_MISS - 1
+# Marching plan while building: rays may cross the whole map, and a full chunk of
+# cell-centre rays has more long ones than a particle cloud (stages as raycast's).
+_BUILD_STAGES = ((16, 1.0), (48, 0.25), (192, 0.06))
+
+
+def bin_centres(num_bins: int) -> np.ndarray:
+    """f64[B] central angle of each heading bin (rad, map frame): bin b covers
+    [-pi + b w, -pi + (b + 1) w), w = 2 pi / B, as :func:`raycast.heading_bins`."""
+    return -math.pi + (np.arange(num_bins) + 0.5) * (2.0 * math.pi / num_bins)
+
+
+def nearest_bin(angle: Array, num_bins: int) -> Array:
+    """i32[...] heading bin of map-frame angles (rad, any range); the same as
+    :func:`raycast.heading_bins`: the bin whose interval holds the angle."""
+    wrapped = (angle + math.pi) % (2.0 * math.pi)
+    b = jnp.floor(wrapped * (num_bins / (2.0 * math.pi))).astype(jnp.int32)
+    return jnp.clip(b, 0, num_bins - 1)
+
+
+def _chord_middle(u0: Array, v0: Array, du: Array, dv: Array, t: Array) -> Array:
+    """Distance to the middle of the ray's chord through the cell it stands in at ``t``
+    (``t`` is just past the cell's entry boundary, see :func:`cast_rays`)."""
+    u, v = u0 + t * du, v0 + t * dv
+    fu, fv = jnp.floor(u), jnp.floor(v)
+
+    def to_exit(x: Array, fx: Array, dx: Array) -> Array:
+        gap = jnp.where(dx > 0, fx + 1.0 - x, fx - x)
+        return jnp.where(dx != 0, gap / jnp.where(dx != 0, dx, 1.0), jnp.inf)
+
+    return t + 0.5 * jnp.minimum(to_exit(u, fu, du), to_exit(v, fv, dv))
+
+
+def table_scale(height: int, width: int) -> float:
+    """Codes per cell of a table for an H x W map: the whole diagonal fits in u16."""
+    return float(min(MAX_SCALE, math.floor(_MAX_CODE / (math.hypot(height, width) + 2.0))))
+
+
+def build_first_hit_table(
+    fields: MapFields, num_bins: int = 128, chunk: int = 1 << 20
+) -> tuple[np.ndarray, int]:
+    """The u16[H, W, B] first-hit table of ``fields`` (see the module docstring; codes
+    in 1 / :func:`table_scale` cells) and the number of entries whose build ray ran out
+    of steps (stored as misses; reported).
+
+    Rays are cast from every cell centre (stopping cells included: their entry is 0)
+    with the exact marcher, ``chunk`` rays per call.
+    """
+    height, width = np.asarray(fields.ray_dist).shape
+    angles = bin_centres(num_bins)
+    cos_b = np.cos(angles).astype(np.float32)
+    sin_b = np.sin(angles).astype(np.float32)
+    max_cells = float(math.hypot(height, width) + 2.0)
+    scale = table_scale(height, width)
+    stages = _BUILD_STAGES
+
+    def cast(u0: Array, v0: Array, du: Array, dv: Array) -> tuple[Array, Array]:
+        hits = cast_rays(fields, u0, v0, du, dv, jnp.float32(max_cells), stages)
+        mid = _chord_middle(u0, v0, du, dv, hits.distance)
+        code = jnp.clip(jnp.round(mid * scale), 0, _MAX_CODE).astype(jnp.int32)
+        return jnp.where(hits.hit, code, LUT_MISS), hits.num_unfinished
+
+    cast_jit = jax.jit(cast)
+    total = height * width * num_bins
+    flat = np.arange(total, dtype=np.int64)
+    out = np.empty(total, np.uint16)
+    unfinished = 0
+    for start in range(0, total, chunk):
+        idx = flat[start : start + chunk]
+        size = len(idx)
+        if size < chunk:  # pad the last chunk: one compiled shape
+            idx = np.concatenate([idx, np.zeros(chunk - size, np.int64)])
+        cell, b = np.divmod(idx, num_bins)
+        row, col = np.divmod(cell, width)
+        u0 = (col + 0.5).astype(np.float32)
+        v0 = (height - 1 - row + 0.5).astype(np.float32)
+        codes, lost = cast_jit(u0, v0, cos_b[b], sin_b[b])
+        out[start : start + size] = np.asarray(codes)[:size]
+        unfinished += int(lost) if size == chunk else 0
+    return out.reshape(height, width, num_bins), unfinished
+
+
+def lookup_rays(
+    fields: MapFields,
+    table: Array,
+    u0: Array,
+    v0: Array,
+    angle: Array,
+    max_cells: Array,
+) -> tuple[Array, Array]:
+    """Hit cell and hit flag of rays (any shape) from the first-hit table.
+
+    Args:
+        fields: map fields (shape only).
+        table: u16[H, W, B] from :func:`build_first_hit_table`.
+        u0, v0: f32 ray origins in cells from the map's lower-left corner.
+        angle: f32 map-frame ray headings (rad).
+        max_cells: f32[] beyond this distance a ray is a miss.
+
+    Returns:
+        (i32 flat index row * W + col of the hit cell, clipped; bool hit).
+    """
+    height, width, num_bins = table.shape
+    fu, fv = jnp.floor(u0), jnp.floor(v0)
+    col = fu.astype(jnp.int32)
+    row = (height - 1) - fv.astype(jnp.int32)
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    cell = jnp.clip(row, 0, height - 1) * width + jnp.clip(col, 0, width - 1)
+    b = nearest_bin(angle, num_bins)
+    code = table.reshape(-1)[cell * num_bins + b].astype(jnp.int32)
+    t = code.astype(jnp.float32) * (1.0 / table_scale(height, width))
+    centre = bin_centres(num_bins)
+    cu = fu + 0.5 + t * jnp.asarray(np.cos(centre), jnp.float32)[b]
+    cv = fv + 0.5 + t * jnp.asarray(np.sin(centre), jnp.float32)[b]
+    hit_col = jnp.floor(cu).astype(jnp.int32)
+    hit_row = (height - 1) - jnp.floor(cv).astype(jnp.int32)
+    flat = jnp.clip(hit_row, 0, height - 1) * width + jnp.clip(hit_col, 0, width - 1)
+    hit = inside & (code != LUT_MISS) & (t <= max_cells)
+    return flat, hit
+
+
+_CACHE: dict[tuple[str, int], np.ndarray] = {}
+_CACHE_SIZE = 2
+
+
+def attach_first_hit_table(fields: MapFields, num_bins: int) -> MapFields:
+    """``fields`` with ``ray_lut`` set, built once per map and bin count per process
+    (the last two are kept: a demo or a sweep makes several Localisers on one map)."""
+    stop = np.ascontiguousarray(np.asarray(fields.ray_dist) < 0)
+    key = (hashlib.sha256(stop.tobytes() + str(stop.shape).encode()).hexdigest(), num_bins)
+    if key not in _CACHE:
+        table, unfinished = build_first_hit_table(fields, num_bins)
+        if unfinished:
+            warnings.warn(
+                f"ray_lut: {unfinished} of {table.size} table rays ran out of steps and count as misses",
+                stacklevel=2,
+            )
+        while len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = table
+    return fields._replace(ray_lut=jnp.asarray(_CACHE[key]))

@@ -19,11 +19,34 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from segmentation.camera import Camera
 from segmentation.data import EVAL_SEED_BASE, TRAIN_SEED_BASE, generated_maps, render_set
-from segmentation.metrics import SEMANTIC, confusion, iou
+from segmentation.metrics import SEMANTIC, confusion, iou, scanline_accuracy
 from segmentation.model import SegConfig, UNet, num_parameters
-from segmentation.render import CLASS_NAMES, NUM_CLASSES
+from segmentation.render import CLASS_NAMES, DOOR, NUM_CLASSES, OTHER, WALL, WINDOW
 from segmentation.weights_io import DEFAULT_WEIGHTS, load_model, save_weights
+
+
+def soft_dice_loss(logits: torch.Tensor, target: torch.Tensor, classes: tuple[int, ...]) -> torch.Tensor:
+    """Mean over ``classes`` of 1 - soft Dice, pooled over the batch (a differentiable IoU proxy
+    that does not let a rare class drown in the frequent ones)."""
+    prob = logits.softmax(1)
+    losses = []
+    for c in classes:
+        p = prob[:, c]
+        t = (target == c).float()
+        inter = (p * t).sum()
+        losses.append(1.0 - (2.0 * inter + 1.0) / (p.sum() + t.sum() + 1.0))
+    return torch.stack(losses).mean()
+
+
+def lr_factor(progress: float, warmup: float = 0.05) -> float:
+    """Linear warm-up over ``warmup`` of the run, then cosine decay to 1 % (progress in [0, 1])."""
+    progress = min(max(progress, 0.0), 1.0)
+    if progress < warmup:
+        return 0.01 + 0.99 * progress / warmup
+    q = (progress - warmup) / (1.0 - warmup)
+    return 0.01 + 0.99 * 0.5 * (1.0 + float(np.cos(np.pi * q)))
 
 
 def class_weights(labels: np.ndarray, power: float = 0.5) -> torch.Tensor:
@@ -89,6 +112,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--log-every", type=int, default=100)
     ap.add_argument("--init", default=None, help="warm start from these weights (same config)")
     ap.add_argument("--max-minutes", type=float, default=60.0, help="stop early (and save) after this long")
+    ap.add_argument("--weight-power", type=float, default=0.5, help="class weights (median freq / freq) ** p")
+    ap.add_argument("--dice", type=float, default=0.0, help="soft-Dice weight (other/wall/door/window)")
+    ap.add_argument(
+        "--time-schedule",
+        action="store_true",
+        help="warm-up + cosine LR over --max-minutes of wall time (instead of one-cycle over --steps), so a "
+        "run cut by the time cap still ends annealed; --steps is then only an upper bound",
+    )
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -110,9 +141,14 @@ def main(argv: list[str] | None = None) -> None:
     if args.init:
         warm_start(model, load_model(args.init))
     model = model.to(memory_format=torch.channels_last)
-    weights = class_weights(train.labels)
+    weights = class_weights(train.labels, args.weight_power)
+    print(f"class weights {[round(float(w), 3) for w in weights]}", file=sys.stderr)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.steps, pct_start=0.1)
+    sched = (
+        None
+        if args.time_schedule
+        else torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.steps, pct_start=0.1)
+    )
     n = len(train.rgb)
     t1 = time.time()
     running = 0.0
@@ -125,22 +161,32 @@ def main(argv: list[str] | None = None) -> None:
         flip = torch.from_numpy(rng.random(args.batch) < 0.5)
         x[flip] = x[flip].flip(-1)
         y[flip] = y[flip].flip(-1)
-        loss = F.cross_entropy(model(x.contiguous(memory_format=torch.channels_last)), y, weight=weights)
+        if sched is None:
+            for group in opt.param_groups:
+                group["lr"] = args.lr * lr_factor((time.time() - t1) / 60 / args.max_minutes)
+        logits = model(x.contiguous(memory_format=torch.channels_last))
+        loss = F.cross_entropy(logits, y, weight=weights)
+        if args.dice > 0:
+            loss = loss + args.dice * soft_dice_loss(logits, y, (OTHER, WALL, DOOR, WINDOW))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        sched.step()
+        if sched is not None:
+            sched.step()
         running += float(loss.detach())
         if step % args.log_every == 0 or step == args.steps:
             pred = predict(model, val.rgb)
             ious = iou(confusion(val.labels, pred))
             miou = float(np.nanmean(ious[list(SEMANTIC)]))
+            scan_acc, _ = scanline_accuracy(val.labels, pred, Camera.kinect())
             print(
                 json.dumps(
                     {
                         "step": step,
                         "loss": round(running / args.log_every, 4),
                         "val_miou_wdw": round(miou, 4),
+                        "val_scanline_acc": round(scan_acc, 4),
+                        "lr": float(f"{opt.param_groups[0]['lr']:.3g}"),
                         "val_iou": {CLASS_NAMES[c]: round(float(ious[c]), 3) for c in range(NUM_CLASSES)},
                         "minutes": round((time.time() - t1) / 60, 2),
                     }
@@ -148,6 +194,7 @@ def main(argv: list[str] | None = None) -> None:
                 flush=True,
             )
             running = 0.0
+            save_weights(model, args.out, {"trained_steps": step, "partial": True, "args": vars(args)})
         if (time.time() - t1) / 60 > args.max_minutes:
             print(f"stopping at step {step}: --max-minutes {args.max_minutes} reached", file=sys.stderr)
             break

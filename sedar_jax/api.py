@@ -16,7 +16,9 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import warnings
 from collections.abc import Callable
 from collections.abc import Sequence as SequenceABC
 from dataclasses import dataclass
@@ -40,7 +42,7 @@ from sedar_jax.pf.filter import (
     init_gaussian,
     init_global,
 )
-from sedar_jax.pf.ray_lut import attach_first_hit_table
+from sedar_jax.pf.ray_lut import LUT_MAX_MB, attach_first_hit_table, table_megabytes
 from sedar_jax.progress import Progress
 
 #: Heading bins of the directional ray clearance table (B bytes per map cell).
@@ -123,6 +125,15 @@ class Localiser:
     ) -> None:
         self.settings = settings or Settings()
         self.map = semantic_map
+        if mode == "rays" and self.settings.ray_method == "lut":
+            size_mb = table_megabytes(semantic_map.height, semantic_map.width, self.settings.ray_lut_bins)
+            if size_mb > LUT_MAX_MB:
+                warnings.warn(
+                    f"ray_lut: the first-hit table would take {size_mb:.0f} MB (> {LUT_MAX_MB:.0f} MB); "
+                    'using ray_method "directional" (exact, slower) instead',
+                    stacklevel=2,
+                )
+                self.settings = dataclasses.replace(self.settings, ray_method="directional")
         self.config: FilterConfig = make_config(self.settings, mode, fixed_particles)
         directional = self.config.mode == "rays" and self.config.ray_method == "directional"
         fields_np, self.report = build_fields(

@@ -107,11 +107,15 @@ class Settings:
     w_lbl: float = 0.75
     sigma_label: dict = field(default_factory=dict)
     beam_aggregation: str = "product"
-    likelihood_exponent: float = 1.0
+    # 60 columns of one camera are far from independent: their plain product (1.0)
+    # collapses the cloud. 0.1 (about six independent beams' worth) localised on 10/12
+    # and 12/12 real floorplans (range-combined, rays) where 1.0 did on 6/12 and 7/12
+    # (bench/floorplans.py, docs/RESULTS.md).
+    likelihood_exponent: float = 0.1
     tempering_min_ess: float = 0.0
     ray_max_steps: int = 64
     ray_max_range: float = 10.0
-    ray_method: str = "directional"
+    ray_method: str = "lut"
     ray_lut_bins: int = 128
     # ours
     kld: bool = True

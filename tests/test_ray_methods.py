@@ -196,3 +196,18 @@ def test_lut_approximates_any_ray(name: str) -> None:
     labels = semantic_map.labels.reshape(-1)
     assert np.mean(apart[both] <= 2) >= 0.95, np.bincount(np.minimum(apart[both], 9))
     assert np.mean(labels[flat[both]] == labels[cell[both]]) >= 0.9
+
+
+def test_a_table_too_large_falls_back_to_the_exact_method(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sedar_jax.api as api
+    from sedar_jax.config import Settings
+
+    semantic_map = MAPS["box_room"]()
+    bearing = np.linspace(-0.5, 0.5, 8).astype(np.float32)
+    small = api.Localiser(semantic_map, "rays", bearing, 4.0, Settings(ray_method="lut"))
+    assert small.config.ray_method == "lut" and small.fields.ray_lut is not None
+    monkeypatch.setattr(api, "LUT_MAX_MB", 1e-3)
+    with pytest.warns(UserWarning, match="directional"):
+        big = api.Localiser(semantic_map, "rays", bearing, 4.0, Settings(ray_method="lut"))
+    assert big.config.ray_method == "directional" and big.fields.ray_lut is None
+    assert big.fields.ray_dir is not None

@@ -131,8 +131,10 @@ def test_filter_with_all_zero_likelihoods_stays_uniform_and_finite(localiser: Lo
     assert np.all(np.isfinite(np.asarray(info.pose)))
     assert np.all(np.isfinite(np.asarray(new.pose)))
     assert float(info.ess) == pytest.approx(64, rel=1e-4)
-    # the same scan with the real params weights the particles unevenly (the test has teeth)
-    _, info2 = loc.step(jax.random.key(1), state, np.zeros(3), label, ranges, True)
+    # the same scan with the real params weights the particles unevenly (the test has teeth;
+    # untempered, so that 64 particles show it)
+    plain = loc.with_params(likelihood_exponent=1.0)
+    _, info2 = loc.step(jax.random.key(1), state, np.zeros(3), label, ranges, True, params=plain)
     assert not bool(info2.fallback) and float(info2.ess) < 60
     # a scan with no terms at all (labels of an empty class, no ranges): weights unchanged
     empty = np.full(8, 200)

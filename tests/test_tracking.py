@@ -7,6 +7,8 @@ RMSE over the second half of the run.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -29,9 +31,14 @@ def run() -> object:
     return straight_run(generate_corridor(), start=(1.0, 0.0), end=(9.0, 0.0), seed=3)
 
 
-@pytest.mark.parametrize("mode", MODES)
-def test_each_mode_tracks_a_straight_run(run: object, mode: str) -> None:
-    loc = Localiser.for_sequence(run, mode, SETTINGS, fixed_particles=True)
+CASES = [(mode, "lut") for mode in MODES] + [("rays", "directional"), ("rays", "march")]
+
+
+@pytest.mark.parametrize(("mode", "ray_method"), CASES)
+def test_each_mode_tracks_a_straight_run(run: object, mode: str, ray_method: str) -> None:
+    settings = dataclasses.replace(SETTINGS, ray_method=ray_method)
+    loc = Localiser.for_sequence(run, mode, settings, fixed_particles=True)
+    assert loc.config.ray_method == ray_method
     start = run.groundtruth[0] + np.array([0.25, -0.2, 0.08])
     state = loc.init_pose(jax.random.key(1), start, std=(0.3, 0.3, 0.1))
     frames = loc.frames(run.odom, run.label, run.range)

@@ -70,19 +70,24 @@ def best_cluster(poses: Array, log_w: Array, radius: float) -> Estimate:
     Returns:
         The :class:`Estimate` (finite whenever the weights are normalised).
     """
+    # Columns as separate 1-D arrays: XLA CPU reduces an [N, 2] array over N about 20x
+    # slower than two [N] arrays (5 ms against 0.2 ms per pass at N = 50k).
+    x, y, theta = poses[:, 0], poses[:, 1], poses[:, 2]
     w = jnp.exp(log_w)
-    xy = poses[:, :2]
     r2 = radius * radius
-    centre = _seed(xy, w, radius)
+    centre = _seed(poses[:, :2], w, radius)
 
     def member_weights(c: Array) -> Array:
-        return jnp.where(jnp.sum((xy - c[None, :]) ** 2, axis=1) <= r2, w, 0.0)
+        return jnp.where((x - c[0]) ** 2 + (y - c[1]) ** 2 <= r2, w, 0.0)
+
+    def weighted_mean(weights: Array, total: Array) -> Array:
+        safe = jnp.where(total > 0, total, 1.0)
+        return jnp.stack([jnp.sum(weights * x), jnp.sum(weights * y)]) / safe
 
     for _ in range(MEAN_SHIFT_ITERATIONS):
         wm = member_weights(centre)
         total = jnp.sum(wm)
-        shifted = jnp.sum(wm[:, None] * xy, axis=0) / jnp.where(total > 0, total, 1.0)
-        centre = jnp.where(total > 0, shifted, centre)
+        centre = jnp.where(total > 0, weighted_mean(wm, total), centre)
 
     wm = member_weights(centre)
     total = jnp.sum(wm)
@@ -91,8 +96,8 @@ def best_cluster(poses: Array, log_w: Array, radius: float) -> Estimate:
     wm = jnp.where(total > 0, wm, w)
     total = jnp.sum(wm)
     wn = wm / total
-    mean_xy = jnp.sum(wn[:, None] * xy, axis=0)
-    mean_theta = jnp.arctan2(jnp.sum(wn * jnp.sin(poses[:, 2])), jnp.sum(wn * jnp.cos(poses[:, 2])))
-    dev = jnp.concatenate([xy - mean_xy[None, :], wrap_angle(poses[:, 2:3] - mean_theta)], axis=1)
-    cov = (wn[:, None] * dev).T @ dev
-    return Estimate(jnp.concatenate([mean_xy, mean_theta[None]]), cov, total / jnp.sum(w))
+    mean_x, mean_y = jnp.sum(wn * x), jnp.sum(wn * y)
+    mean_theta = jnp.arctan2(jnp.sum(wn * jnp.sin(theta)), jnp.sum(wn * jnp.cos(theta)))
+    dev = (x - mean_x, y - mean_y, wrap_angle(theta - mean_theta))
+    cov = jnp.stack([jnp.stack([jnp.sum(wn * a * b) for b in dev]) for a in dev])
+    return Estimate(jnp.stack([mean_x, mean_y, mean_theta]), cov, total / jnp.sum(w))

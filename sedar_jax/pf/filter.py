@@ -34,6 +34,7 @@ from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
 from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path
+from sedar_jax.pf.raycast import materialise
 from sedar_jax.pf.resample import RESAMPLERS, adaptive_exponent, effective_sample_size, normalise_log_weights
 from sedar_jax.pf.sensors import BeamTables, Scan, beam_indices, beam_tables, count_terms, log_likelihoods
 
@@ -239,8 +240,10 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         key: Array, state: FilterState, delta: Array, fields: MapFields, params: FilterParams
     ) -> tuple[Array, Array]:
         # One draw for the whole cloud: per-particle key splitting costs more than the model.
+        # Drawn as three [N] rows and materialised: fused into the model, XLA CPU would
+        # recompute the generator's hash at every use of a draw (2.5x the cost).
         size = state.pose.shape[0]
-        noise = jax.random.normal(key, (size, 3))
+        noise = jnp.stack(materialise(*jax.random.normal(key, (3, size))), axis=1)
         moved = jax.vmap(sample_motion, in_axes=(0, 0, None, None))(noise, state.pose, delta, params.alphas)
         if not config.use_ghost_prior:
             return moved, jnp.zeros(size)

@@ -34,6 +34,8 @@ from sedar_jax.fields import MapFields
 from sedar_jax.pf.raycast import cast_rays
 
 LUT_MISS = 65535
+#: Largest table ``Localiser`` builds; a bigger map falls back to "directional".
+LUT_MAX_MB = 1024.0
 MAX_SCALE = 256.0  # codes per cell, at most
 _MAX_CODE = LUT_MISS - 1
 # Marching plan while building: rays may cross the whole map, and a full chunk of
@@ -66,6 +68,11 @@ def _chord_middle(u0: Array, v0: Array, du: Array, dv: Array, t: Array) -> Array
         return jnp.where(dx != 0, gap / jnp.where(dx != 0, dx, 1.0), jnp.inf)
 
     return t + 0.5 * jnp.minimum(to_exit(u, fu, du), to_exit(v, fv, dv))
+
+
+def table_megabytes(height: int, width: int, num_bins: int) -> float:
+    """Size of the first-hit table of an H x W map with B bins, MB (2 bytes per entry)."""
+    return height * width * num_bins * 2 / 2**20
 
 
 def table_scale(height: int, width: int) -> float:

@@ -1,7 +1,7 @@
 """A whole simulated sequence end to end: frames per second with AMCL's update gating.
 
     python bench/sequence.py [--modes range-combined rays] [--n 2000] [--frames 300]
-        [--k 64] [--ray-method directional] [--init global|room]
+        [--k 64] [--ray-method lut|directional|march] [--init global|room]
 
 One JSON line per mode: the filter runs over every frame of a simulated sequence in
 the shipped default office (``Localiser.run``, one ``lax.scan``); frames without enough
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--k", type=int, default=64)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--ray-method", default="directional", choices=RAY_METHODS)
+    ap.add_argument("--ray-method", default="lut", choices=RAY_METHODS)
     ap.add_argument("--init", default="room", choices=["room", "global"])
     args = ap.parse_args(argv)
 

@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> None:
         lut, unfinished = build_first_hit_table(fields, bins)
         build_s = time.perf_counter() - t
         flat, hit = jax.jit(lookup_rays)(
-            fields, jnp.asarray(lut), jnp.asarray(u0), jnp.asarray(v0), jnp.asarray(angle, jnp.float32),
+            jnp.asarray(lut), jnp.asarray(u0), jnp.asarray(v0), jnp.asarray(angle, jnp.float32),
             jnp.float32(max_cells),
         )  # fmt: skip
         extra = {"bins": bins, "unfinished": unfinished, "table_mb": round(lut.nbytes / 2**20, 2),

@@ -149,7 +149,7 @@ def _oracle_cells(stop: np.ndarray, u0, v0, du, dv, max_cells: float) -> tuple[n
 @pytest.mark.parametrize("name", sorted(MAPS))
 def test_lut_is_exact_on_the_rays_it_stores(name: str) -> None:
     num_bins = 32
-    semantic_map, fields, table, unfinished = _lut_for(name, num_bins)
+    semantic_map, _, table, unfinished = _lut_for(name, num_bins)
     stop = oracle_fields(semantic_map).stop
     height, width = stop.shape
     assert table.shape == (height, width, num_bins) and table.dtype == np.uint16
@@ -162,7 +162,7 @@ def test_lut_is_exact_on_the_rays_it_stores(name: str) -> None:
     u0 = (cols[pick] + 0.5).astype(np.float32)
     v0 = (height - 1 - rows[pick] + 0.5).astype(np.float32)
     max_cells = 1e6
-    flat, hit = jax.jit(lookup_rays)(fields, jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
+    flat, hit = jax.jit(lookup_rays)(jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
                                      jnp.asarray(angle, jnp.float32), jnp.float32(max_cells))  # fmt: skip
     flat, hit = np.asarray(flat), np.asarray(hit)
     du, dv = np.cos(angle).astype(np.float32), np.sin(angle).astype(np.float32)
@@ -181,12 +181,12 @@ def test_lut_approximates_any_ray(name: str) -> None:
     """Origins rounded to the cell centre (<= 0.71 cells) and headings to the bin centre
     (<= half a bin): hits land near the exact ones, mostly on the same class."""
     num_bins = 128
-    semantic_map, fields, table, _ = _lut_for(name, num_bins)
+    semantic_map, _, table, _ = _lut_for(name, num_bins)
     stop = oracle_fields(semantic_map).stop
     width = stop.shape[1]
     u0, v0, du, dv, angle = _rays(stop, 3)
     max_cells = 10.0 / float(semantic_map.resolution)
-    flat, hit = jax.jit(lookup_rays)(fields, jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
+    flat, hit = jax.jit(lookup_rays)(jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
                                      jnp.asarray(angle, jnp.float32), jnp.float32(max_cells))  # fmt: skip
     flat, hit = np.asarray(flat), np.asarray(hit)
     is_hit, cell, _ = _oracle_cells(stop, u0, v0, du, dv, max_cells=max_cells)

@@ -31,7 +31,7 @@ import numpy as np
 from jax import Array
 
 from sedar_jax.fields import MapFields
-from sedar_jax.pf.raycast import cast_rays
+from sedar_jax.pf.raycast import cast_rays, heading_bins
 
 LUT_MISS = 65535
 #: Largest table ``Localiser`` builds; a bigger map falls back to "directional".
@@ -47,14 +47,6 @@ def bin_centres(num_bins: int) -> np.ndarray:
     """f64[B] central angle of each heading bin (rad, map frame): bin b covers
     [-pi + b w, -pi + (b + 1) w), w = 2 pi / B, as :func:`raycast.heading_bins`."""
     return -math.pi + (np.arange(num_bins) + 0.5) * (2.0 * math.pi / num_bins)
-
-
-def nearest_bin(angle: Array, num_bins: int) -> Array:
-    """i32[...] heading bin of map-frame angles (rad, any range); the same as
-    :func:`raycast.heading_bins`: the bin whose interval holds the angle."""
-    wrapped = (angle + math.pi) % (2.0 * math.pi)
-    b = jnp.floor(wrapped * (num_bins / (2.0 * math.pi))).astype(jnp.int32)
-    return jnp.clip(b, 0, num_bins - 1)
 
 
 def _chord_middle(u0: Array, v0: Array, du: Array, dv: Array, t: Array) -> Array:
@@ -125,7 +117,6 @@ def build_first_hit_table(
 
 
 def lookup_rays(
-    fields: MapFields,
     table: Array,
     u0: Array,
     v0: Array,
@@ -135,7 +126,6 @@ def lookup_rays(
     """Hit cell and hit flag of rays (any shape) from the first-hit table.
 
     Args:
-        fields: map fields (shape only).
         table: u16[H, W, B] from :func:`build_first_hit_table`.
         u0, v0: f32 ray origins in cells from the map's lower-left corner.
         angle: f32 map-frame ray headings (rad).
@@ -150,7 +140,7 @@ def lookup_rays(
     row = (height - 1) - fv.astype(jnp.int32)
     inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
     cell = jnp.clip(row, 0, height - 1) * width + jnp.clip(col, 0, width - 1)
-    b = nearest_bin(angle, num_bins)
+    b = heading_bins(angle, num_bins)
     code = table.reshape(-1)[cell * num_bins + b].astype(jnp.int32)
     t = code.astype(jnp.float32) * (1.0 / table_scale(height, width))
     centre = bin_centres(num_bins)

@@ -155,7 +155,7 @@ def _sensor_frames(
     return materialise(u0, v0, jnp.cos(heading), jnp.sin(heading))
 
 
-def _beam_grid(u0: Array, v0: Array, c: Array, s: Array, scan: Scan) -> tuple[Array, Array]:
+def _beam_grid(c: Array, s: Array, scan: Scan) -> tuple[Array, Array]:
     """Map-frame unit directions f32[N, K] of every particle's beams (angle-sum
     identity: the bearings' trig is per scan, the heading's per particle)."""
     du = c[:, None] * scan.cos_bearing[None, :] - s[:, None] * scan.sin_bearing[None, :]
@@ -176,7 +176,7 @@ def range_log_likelihoods(
     has_range = jnp.isfinite(scan.range) & (scan.range < params.range_max) & (scan.range >= 0)
     r_cells = jnp.where(has_range, scan.range, 0.0) / fields.resolution
     u0, v0, c, s = _sensor_frames(fields, params, poses)
-    du, dv = _beam_grid(u0, v0, c, s, scan)
+    du, dv = _beam_grid(c, s, scan)
     row, col, inside = map_frame_to_cell(
         fields, u0[:, None] + r_cells[None, :] * du, v0[:, None] + r_cells[None, :] * dv
     )
@@ -211,7 +211,7 @@ def rays_log_likelihoods(
     from sedar_jax.pf.raycast import cast_rays, default_stages, heading_bins
 
     u0p, v0p, c, s = _sensor_frames(fields, params, poses)
-    du, dv = _beam_grid(u0p, v0p, c, s, scan)
+    du, dv = _beam_grid(c, s, scan)
     u0 = jnp.broadcast_to(u0p[:, None], du.shape)
     v0 = jnp.broadcast_to(v0p[:, None], du.shape)
     slot, has_label = _label_slots(fields, scan)
@@ -222,7 +222,7 @@ def rays_log_likelihoods(
         if fields.ray_lut is None:
             raise ValueError('ray_method="lut" needs MapFields.ray_lut: see sedar_jax.pf.ray_lut')
         angle = jnp.arctan2(s, c)[:, None] + jnp.arctan2(scan.sin_bearing, scan.cos_bearing)[None, :]
-        flat, hit = lookup_rays(fields, fields.ray_lut, u0, v0, angle, max_cells)
+        flat, hit = lookup_rays(fields.ray_lut, u0, v0, angle, max_cells)
         score = _gather_scores(tables, slot[None, :], flat, hit)
         return aggregate_scores(score, has_label[None, :], config.beam_aggregation), jnp.int32(0)
     table = ray_bin = None

@@ -1,7 +1,7 @@
 """Kidnapped robot: carried to another room mid-run (``simulate(..., kidnap_at=K)`` on
 the small building). With augmented-MCL recovery on, range-combined relocalises on most
 seeds within a stated number of frames; with recovery off it does not, so recovery is
-what does it. The full measurement (more seeds, rays mode too) is
+what does it. Rays too, on fewer seeds. The full measurement (more seeds) is
 ``bench/reliability.py kidnap``; the figures are in docs/RELIABILITY.md.
 
 Recovery values: alpha_slow = 0.001, alpha_fast = 0.5, with alphas 0.05 and
@@ -86,6 +86,18 @@ def test_range_combined_relocalises_with_recovery_only(sequences: list[Sequence]
     recovered = [f for _, f in on if f is not None and f <= WITHIN_FRAMES]
     assert len(recovered) >= 3, on  # most seeds
     assert all(f is None for _, f in off), off  # nothing relocalises without recovery
+
+
+def test_rays_relocalises_with_recovery_only(sequences: list[Sequence]) -> None:
+    """Rays (the first-hit table) relocalises less often: measured 2 of these 4 seeds
+    within 180 frames (4/8 in ``bench/reliability.py kidnap --particles 5000``), none
+    without recovery; so recovery is what does it, but not on "most" seeds."""
+    on = run_all(sequences, "rays", **RECOVERY)
+    off = run_all(sequences, "rays", recovery_alpha_slow=0.0, recovery_alpha_fast=0.0)
+    assert sum(tracked for tracked, _ in off) >= 3, off
+    recovered = [f for _, f in on if f is not None and f <= WITHIN_FRAMES]
+    assert len(recovered) >= 2, on
+    assert all(f is None for _, f in off), off
 
 
 # ----------------------------------------------------------------------------- engine bug

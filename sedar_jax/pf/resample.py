@@ -74,17 +74,21 @@ def adaptive_exponent(
         value = jnp.exp(2.0 * log_total - jax.nn.logsumexp(2.0 * log_w))
         return jnp.where(jnp.isfinite(value), value, 0.0)
 
-    target = min_ess_ratio * ess(jnp.float32(0.0))
+    def search() -> Array:
+        target = min_ess_ratio * ess(jnp.float32(0.0))
 
-    def bisect(_: int, bounds: tuple[Array, Array]) -> tuple[Array, Array]:
-        lo, hi = bounds
-        mid = 0.5 * (lo + hi)
-        ok = ess(mid) >= target
-        return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
+        def bisect(_: int, bounds: tuple[Array, Array]) -> tuple[Array, Array]:
+            lo, hi = bounds
+            mid = 0.5 * (lo + hi)
+            ok = ess(mid) >= target
+            return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
 
-    floor = max_exponent / (2.0**iterations)
-    lo, _ = jax.lax.fori_loop(0, iterations, bisect, (floor, max_exponent))
-    return jnp.where(ess(max_exponent) >= target, max_exponent, lo)
+        floor = max_exponent / (2.0**iterations)
+        lo, _ = jax.lax.fori_loop(0, iterations, bisect, (floor, max_exponent))
+        return jnp.where(ess(max_exponent) >= target, max_exponent, lo)
+
+    # Off (the default): skip the ~26 passes over the weights of the search.
+    return jax.lax.cond(min_ess_ratio > 0, search, lambda: jnp.asarray(max_exponent, jnp.float32))
 
 
 def _search(log_w: Array, queries: Array) -> Array:

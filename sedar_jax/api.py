@@ -17,6 +17,7 @@ Example::
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import warnings
 from collections.abc import Callable
@@ -43,6 +44,7 @@ from sedar_jax.pf.filter import (
     init_global,
 )
 from sedar_jax.pf.ray_lut import LUT_MAX_MB, attach_first_hit_table, table_megabytes
+from sedar_jax.pf.sensors import BeamTables, beam_tables
 from sedar_jax.progress import Progress
 
 #: Heading bins of the directional ray clearance table (B bytes per map cell).
@@ -150,6 +152,8 @@ class Localiser:
         self._init_global = jax.jit(init_global, static_argnums=(2, 3))
         self._init_gaussian = jax.jit(init_gaussian, static_argnums=(3, 4))
         self._run = jax.jit(build_run(self.config, self.bearing))
+        self._make_tables = jax.jit(functools.partial(beam_tables, config=self.config))
+        self._tables: tuple[FilterParams, BeamTables] | None = None
 
     @classmethod
     def for_sequence(
@@ -214,7 +218,15 @@ class Localiser:
             jnp.asarray(range_),
             jnp.asarray(force_update),
         )
-        return self._step(key, state, frame, self.fields, params if params is not None else self.params)
+        params = params if params is not None else self.params
+        return self._step(key, state, frame, self.fields, params, self._beam_tables(params))
+
+    def _beam_tables(self, params: FilterParams) -> BeamTables:
+        """The per-cell beam scores of ``params``, kept for the last params object seen:
+        an online caller passes the same params every frame, and a run builds its own."""
+        if self._tables is None or self._tables[0] is not params:
+            self._tables = (params, self._make_tables(self.fields, params))
+        return self._tables[1]
 
     def frames(self, odom: np.ndarray, label: np.ndarray, range_: np.ndarray) -> FrameInput:
         """Stack a sequence's arrays into the scan's input (frame 0 is forced to update)."""

@@ -12,7 +12,7 @@ import pytest
 import tiny_maps
 from oracle import kld_bins, kld_bound, kld_count
 
-from sedar_jax.api import Localiser
+from sedar_jax.api import Localiser, odometry_deltas
 from sedar_jax.config import RESAMPLERS, Settings
 from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
@@ -141,6 +141,30 @@ def test_filter_with_all_zero_likelihoods_stays_uniform_and_finite(localiser: Lo
     new3, info3 = loc.step(jax.random.key(1), state, np.zeros(3), empty, np.full(8, np.nan, np.float32), True)
     assert bool(info3.no_terms)
     np.testing.assert_allclose(np.exp(np.asarray(new3.log_weight)), 1 / 64, rtol=1e-5)
+
+
+def test_online_steps_equal_the_compiled_run(localiser: Localiser) -> None:
+    """``step`` keeps the beam tables of the params it last saw; a run builds its own.
+    Frame by frame with the run's keys, both give the same estimates, and a change of
+    params between steps is honoured (the tables follow the params)."""
+    loc = localiser
+    rng = np.random.default_rng(4)
+    num_frames = 6
+    odom = np.cumsum(np.tile([0.3, 0.0, 0.1], (num_frames, 1)), axis=0)
+    label = np.full((num_frames, 8), tiny_maps.WALL, np.uint8)
+    ranges = rng.uniform(0.5, 2.0, (num_frames, 8)).astype(np.float32)
+    state = loc.init_pose(jax.random.key(0), (3.0, 2.0, 0.0), (0.3, 0.3, 0.2))
+    _, infos = loc.run(jax.random.key(9), state, loc.frames(odom, label, ranges))
+    keys = jax.random.split(jax.random.key(9), num_frames)
+    deltas = odometry_deltas(odom)
+    online = state
+    for f in range(num_frames):
+        online, info = loc.step(keys[f], online, deltas[f], label[f], ranges[f], f == 0)
+        np.testing.assert_allclose(np.asarray(info.pose), np.asarray(infos.pose[f]), atol=1e-5)
+    sharp = loc.with_params(sigma_hit=0.05, likelihood_exponent=1.0)
+    _, info_default = loc.step(keys[0], state, deltas[0], label[0], ranges[0], True)
+    _, info_sharp = loc.step(keys[0], state, deltas[0], label[0], ranges[0], True, params=sharp)
+    assert float(info_sharp.ess) < float(info_default.ess)
 
 
 def test_init_pose_under_strict_rank_promotion(localiser: Localiser) -> None:

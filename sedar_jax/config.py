@@ -330,6 +330,11 @@ class FilterConfig:
         capacity: particle slots (the maximum particle count).
         min_particles: lower bound of the KLD-adaptive count.
         kld: adapt the active count by KLD sampling; False keeps ``capacity`` active.
+        particle_tiers: with KLD, run each update on the smallest of a few compiled
+            particle-count tiers that holds every live particle (see
+            :func:`sedar_jax.pf.filter.kld_tiers`). A batched sweep turns it off: under
+            ``vmap`` a per-lane tier switch becomes a select that runs every tier, 12x
+            slower than one tier at 50k particles.
         motion_model: "differential" or "omni".
         use_ghost_prior: apply the ghost-factor map prior (SeDAR modes; not ``amcl``).
         ghost_along_path: evaluate the prior along the motion (worst cell), not only at
@@ -352,6 +357,7 @@ class FilterConfig:
     capacity: int = 2000
     min_particles: int = 500
     kld: bool = True
+    particle_tiers: bool = True
     motion_model: str = "differential"
     use_ghost_prior: bool = True
     ghost_along_path: bool = True

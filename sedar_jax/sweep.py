@@ -477,7 +477,11 @@ def build_batched_run(
     from sedar_jax.api import ROOM_INIT_STD
     from sedar_jax.pf.filter import FilterState, build_run, init_gaussian, init_global
 
-    run = build_run(config, np.asarray(bearing, np.float32))
+    # One particle tier: a per-lane tier switch under vmap would run every tier on
+    # every update (12x slower than one tier at 50k particles, measured). So with KLD
+    # a lane updates all its capacity slots (the live count still adapts), and its
+    # numbers can differ in rounding from a one-by-one run, which uses the tiers.
+    run = build_run(dataclasses.replace(config, particle_tiers=False), np.asarray(bearing, np.float32))
     # The update gate (odometry since the last update vs update_min_d/a, odometry jumps)
     # reads only the shared frames and these params: unless one of them is swept, every
     # lane updates on the same frames, so the accumulated odometry is kept unbatched
@@ -511,6 +515,36 @@ def build_batched_run(
     return jax.jit(batch)
 
 
+def build_single_run(config: FilterConfig, bearing: np.ndarray, init: str, num_frames: int) -> Callable:
+    """``single(seed_key, fields, frames, params, init_mean) -> (poses, localised,
+    updated, fallback)`` over [T, ...]: one run, not vmapped, with the particle tiers;
+    the same numbers as :meth:`Localiser.run_sequence` for that seed. A chunk of one
+    cell runs this (on a CPU large cells run one at a time, see
+    :func:`choose_batch_size`)."""
+    import jax
+    import jax.numpy as jnp
+
+    from sedar_jax.api import ROOM_INIT_STD
+    from sedar_jax.pf.filter import build_run, init_gaussian, init_global
+
+    run = build_run(config, np.asarray(bearing, np.float32))
+    std = jnp.asarray(ROOM_INIT_STD, jnp.float32)
+
+    def single(seed_key: jax.Array, fields: Any, frames: Any, params: FilterParams, mean: jax.Array) -> tuple:
+        k_init, k_run = jax.random.split(seed_key)
+        if init == "global":
+            state = init_global(k_init, fields, config, None)
+        else:
+            state = init_gaussian(k_init, mean, std, config, None)
+        _, infos = run(jax.random.split(k_run, num_frames), state, frames, fields, params)
+        return infos.pose, infos.localised, infos.updated, infos.fallback
+
+    return jax.jit(single)
+
+
+CPU_SOLO_PARTICLES = 8192
+
+
 def choose_batch_size(
     config: FilterConfig, num_frames: int, num_cells: int, num_devices: int = 1, table_cells: int = 0
 ) -> int:
@@ -521,8 +555,16 @@ def choose_batch_size(
     cell's own beam-score tables (``table_cells`` = layers x map cells, f32; see
     :func:`sedar_jax.pf.sensors.beam_tables`). Rounded to a multiple of the device
     count; at most 64 per device.
+
+    On a CPU, a cell of at least :data:`CPU_SOLO_PARTICLES` particles runs alone (a
+    chunk of one, not vmapped, with the particle tiers): it already fills the cores,
+    and batching only adds the vmap's costs (the office, 600 frames, global 15k-50k,
+    range-combined: 8.6 s a cell batched three at a time against 3.5 s alone).
     """
     import jax
+
+    if jax.devices()[0].platform == "cpu" and config.capacity >= CPU_SOLO_PARTICLES:
+        return 1
 
     per_cell = config.capacity * max(config.max_beams, 8) * 4 * 24 + num_frames * 4 * 24 + table_cells * 4
     budget = 1 << 30  # CPU: 1 GiB (shared machines)
@@ -566,6 +608,7 @@ class GroupRunner:
         self.num_frames = seq.num_frames
         self.devices = jax.devices()
         self.program = build_batched_run(config, self.loc.bearing, init, self.num_frames, self.axes)
+        self.single: Callable | None = None
         self.mesh = None
         if len(self.devices) > 1:
             from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -593,6 +636,8 @@ class GroupRunner:
         import jax.numpy as jnp
 
         real = len(cells)
+        if batch_size == 1 and self.mesh is None:
+            return self._run_single(cells[0])
         padded = list(cells) + [cells[-1]] * (batch_size - real)
         params = stack_params([self.params_for(c.settings) for c in padded], self.axes)
         seed_keys = jax.vmap(jax.random.key)(jnp.asarray([c.seed for c in padded], jnp.uint32))
@@ -611,16 +656,34 @@ class GroupRunner:
         poses = np.asarray(poses, np.float64)
         localised, updated, fallback = (np.asarray(a) for a in (localised, updated, fallback))
         seconds = time.monotonic() - t0
-        outs = [
-            {
-                "poses": poses[i],
-                "localised_at_end": bool(localised[i, -1]),
-                "updates": int(updated[i].sum()),
-                "fallbacks": int(fallback[i].sum()),
-            }
-            for i in range(real)
-        ]
-        return outs, seconds
+        return _outputs(poses, localised, updated, fallback, real), seconds
+
+    def _run_single(self, cell: Cell) -> tuple[list[dict], float]:
+        """One cell without vmap (exactly :meth:`Localiser.run_sequence`'s numbers)."""
+        import jax
+
+        if self.single is None:
+            self.single = build_single_run(self.config, self.loc.bearing, self.init, self.num_frames)
+        params = jax.device_put(self.params_for(cell.settings))
+        t0 = time.monotonic()
+        outs = self.single(jax.random.key(cell.seed), self.fields, self.frames, params, self.mean)
+        poses, localised, updated, fallback = (np.asarray(a)[None] for a in outs)
+        seconds = time.monotonic() - t0
+        return _outputs(poses.astype(np.float64), localised, updated, fallback, 1), seconds
+
+
+def _outputs(poses: np.ndarray, localised: np.ndarray, updated: np.ndarray, fallback: np.ndarray,
+             real: int) -> list[dict]:  # fmt: skip
+    """Per-cell outputs of the first ``real`` lanes of a chunk's [B, T, ...] arrays."""
+    return [
+        {
+            "poses": poses[i],
+            "localised_at_end": bool(localised[i, -1]),
+            "updates": int(updated[i].sum()),
+            "fallbacks": int(fallback[i].sum()),
+        }
+        for i in range(real)
+    ]
 
 
 # ---------------------------------------------------------------------- results

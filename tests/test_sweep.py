@@ -19,6 +19,7 @@ from sedar_jax.api import Localiser
 from sedar_jax.config import FilterParams
 from sedar_jax.errors import InputError
 from sedar_jax.io.sequence import Sequence, save_sequence
+from sedar_jax.pf.filter import kld_tiers
 from sedar_jax.sim.office import generate_corridor
 from sedar_jax.sim.sensor import SedarCamera, make_world, simulate_scans
 from sedar_jax.sim.trajectory import noisy_odometry
@@ -160,6 +161,25 @@ def test_batched_cells_equal_one_by_one_runs(workdir: Path, local_rows: list[dic
         assert int(rows[cell.cell_id]["updates"]) == int(single.info["updated"].sum())
     # Different seeds and ghost factors give different runs (the axes really vary).
     assert len({r["unaligned_rmse"] for r in local_rows}) == len(local_rows)
+
+
+def test_large_kld_cells_run_alone_with_the_particle_tiers(workdir: Path) -> None:
+    """On a CPU a cell of >= 8192 particles is a chunk of one, run without vmap and with
+    the KLD tiers (8192 and 4096 here), so it gives the Localiser's own numbers."""
+    spec = parse_spec({**SPEC, "particles": "1000:8192", "fixed_particles": False,
+                       "grid": {"ghost_factor": [5.0]}, "seeds": [3, 4]}, "s", workdir)  # fmt: skip
+    cells = plan_cells(spec)
+    rows = _by_id(read_results(run_sweep(spec, workdir / "solo", progress=False)))
+    assert [rows[c.cell_id]["batch_size"] for c in cells] == ["1", "1"]
+    seq = curved_run()
+    loc = Localiser.for_sequence(seq, "range-label", cells[0].settings)
+    assert len(kld_tiers(loc.config)) == 2
+    params = loc.with_params(ghost_factor=5.0)
+    for cell in cells:
+        single = loc.run_sequence(jax.random.key(cell.seed), seq, init="room", params=params)
+        est = np.loadtxt(workdir / "solo" / "estimates" / f"{cell.cell_id}.tum")
+        np.testing.assert_allclose(est[:, 1:3], single.poses[:, :2], atol=1e-5)
+        assert int(rows[cell.cell_id]["updates"]) == int(single.info["updated"].sum())
 
 
 def test_rerun_skips_finished_cells(workdir: Path, local_rows: list[dict[str, str]]) -> None:

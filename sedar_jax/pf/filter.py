@@ -136,14 +136,15 @@ def _pad(values: Array, length: int, fill: float) -> Array:
 
 def kld_tiers(config: FilterConfig) -> tuple[int, ...]:
     """Particle-count tiers the update may run at: capacity, capacity / 2, ... while at
-    least ``min_particles`` and 4096 (at most 3 tiers; just the capacity without KLD).
+    least ``min_particles`` and 4096 (at most 3 tiers; just the capacity without KLD or
+    with ``config.particle_tiers`` off).
 
     KLD shrinks the live count once the filter converges, but shapes are static: the
     update is compiled once per tier and runs on the smallest tier that holds every
     live particle, so a converged 50k-capacity filter pays for 25k, not 50k.
     """
     tiers = [config.capacity]
-    while config.kld and len(tiers) < 3:
+    while config.kld and config.particle_tiers and len(tiers) < 3:
         half = tiers[-1] // 2
         if half < max(config.min_particles, 4096):
             break

@@ -111,6 +111,7 @@ def kidnap(args: argparse.Namespace) -> None:
                 args.particles,
                 recovery_alpha_slow=slow,
                 recovery_alpha_fast=fast,
+                recovery_max_inject=args.max_inject,
                 likelihood_exponent=args.exponent,
             )
             frames = []
@@ -144,6 +145,7 @@ def kidnap(args: argparse.Namespace) -> None:
                         "mode": mode,
                         "alpha_slow": slow,
                         "alpha_fast": fast,
+                        "max_inject": args.max_inject,
                         "exponent": args.exponent,
                         "particles": args.particles,
                         "seeds": args.seeds,
@@ -230,6 +232,7 @@ def main() -> None:
     k.add_argument("--modes", default="range-combined,rays")
     k.add_argument("--recovery", default="0.001:0.1,0:0", help="alpha_slow:alpha_fast pairs")
     k.add_argument("--exponent", type=float, default=TRACKING["likelihood_exponent"])
+    k.add_argument("--max-inject", type=float, default=1.0, help="recovery_max_inject")
     m = sub.add_parser("map-errors")
     m.add_argument("--seeds", type=int, default=4)
     m.add_argument("--particles", type=int, default=1000)

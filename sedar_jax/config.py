@@ -96,6 +96,8 @@ class Settings:
     pf_z: float = 0.99
     recovery_alpha_slow: float = 0.0
     recovery_alpha_fast: float = 0.0
+    # ours: the largest share of a resampled cloud augmented MCL may replace (nav2: 1)
+    recovery_max_inject: float = 1.0
     update_min_d: float = 0.25
     update_min_a: float = 0.2
     resample_interval: int = 1
@@ -161,6 +163,7 @@ _UNIT_INTERVAL = {
     "tempering_min_ess",
     "recovery_alpha_slow",
     "recovery_alpha_fast",
+    "recovery_max_inject",
     "resample_ess_ratio",
     "localised_min_weight",
 }
@@ -409,6 +412,8 @@ class FilterParams(NamedTuple):
         update_min_d, update_min_a: f32[] m / rad, motion needed for a filter update.
         pf_err, pf_z: f32[] KLD sampling error bound and normal quantile (AMCL).
         alpha_slow, alpha_fast: f32[] augmented-MCL averaging rates (0 = off).
+        max_inject: f32[] in [0, 1]: cap on the injection probability
+            max(0, 1 - w_fast / w_slow) (1 = no cap, as nav2).
         resample_ess_ratio: f32[] also resample when ESS < ratio * active count.
         odom_jump_d, odom_jump_a: f32[] m / rad, a per-frame odometry step larger than
             this is a glitch: the step is dropped, not applied.
@@ -436,6 +441,7 @@ class FilterParams(NamedTuple):
     pf_z: Any
     alpha_slow: Any
     alpha_fast: Any
+    max_inject: Any
     resample_ess_ratio: Any
     odom_jump_d: Any
     odom_jump_a: Any
@@ -519,6 +525,7 @@ def make_params(
         pf_z=f32(settings.pf_z),
         alpha_slow=f32(settings.recovery_alpha_slow),
         alpha_fast=f32(settings.recovery_alpha_fast),
+        max_inject=f32(settings.recovery_max_inject),
         resample_ess_ratio=f32(settings.resample_ess_ratio),
         odom_jump_d=f32(settings.odom_jump_d),
         odom_jump_a=f32(settings.odom_jump_a),

@@ -1,11 +1,11 @@
 """Kidnapped robot: carried to another room mid-run (``simulate(..., kidnap_at=K)`` on
 the small building). With augmented-MCL recovery on, range-combined relocalises on most
 seeds within a stated number of frames; with recovery off it does not, so recovery is
-what does it. Rays too, on fewer seeds. The full measurement (more seeds) is
+what does it. Rays too, with the injection capped. The full measurement (more seeds) is
 ``bench/reliability.py kidnap``; the figures are in docs/RELIABILITY.md.
 
-Recovery values: alpha_slow = 0.001, alpha_fast = 0.5, with alphas 0.05 and
-likelihood_exponent 0.3.
+Recovery values: alpha_slow = 0.001, alpha_fast = 0.5 (rays: and recovery_max_inject =
+0.25), with alphas 0.05 and likelihood_exponent 0.3.
 """
 
 from __future__ import annotations
@@ -89,14 +89,15 @@ def test_range_combined_relocalises_with_recovery_only(sequences: list[Sequence]
 
 
 def test_rays_relocalises_with_recovery_only(sequences: list[Sequence]) -> None:
-    """Rays (the first-hit table) relocalises less often: measured 2 of these 4 seeds
-    within 180 frames (4/8 in ``bench/reliability.py kidnap --particles 5000``), none
-    without recovery; so recovery is what does it, but not on "most" seeds."""
-    on = run_all(sequences, "rays", **RECOVERY)
+    """Rays needs the injection capped (``recovery_max_inject`` 0.25): uncapped, one bad
+    frame can replace the whole cloud, which rays cannot afford (measured 2 of these 4
+    seeds within 180 frames uncapped, 3 capped; over 24 seeds in ``bench/reliability.py
+    kidnap --particles 5000``: 12 uncapped, 15 capped)."""
+    on = run_all(sequences, "rays", **RECOVERY, recovery_max_inject=0.25)
     off = run_all(sequences, "rays", recovery_alpha_slow=0.0, recovery_alpha_fast=0.0)
     assert sum(tracked for tracked, _ in off) >= 3, off
     recovered = [f for _, f in on if f is not None and f <= WITHIN_FRAMES]
-    assert len(recovered) >= 2, on
+    assert len(recovered) >= 3, on  # most seeds
     assert all(f is None for _, f in off), off
 
 
@@ -130,3 +131,23 @@ def test_update_without_terms_leaves_recovery_averages_alone(small_loc: Localise
     )
     assert bool(info.no_terms)
     np.testing.assert_allclose((float(state.log_w_slow), float(state.log_w_fast)), before, atol=1e-4)
+
+
+def test_injection_cap_bounds_the_injected_share(small_loc: Localiser) -> None:
+    """A scan that suddenly fits badly drives 1 - w_fast / w_slow towards 1 (nav2 would
+    replace most of the cloud); ``recovery_max_inject`` caps that share."""
+    label = np.full(K, tiny_maps.WALL, np.uint8)
+    inject = {}
+    for cap in (1.0, 0.2):
+        params = small_loc.with_params(max_inject=cap)
+        key = jax.random.key(0)
+        state = small_loc.init_pose(key, (3.0, 2.0, 0.3), (0.3, 0.3, 0.2))
+        probs = []
+        for metres in (3.1, 0.8, 0.8):  # the far wall is ~3 m ahead; then a bad fit
+            state, info = small_loc.step(
+                key, state, np.zeros(3), label, np.full(K, metres, np.float32), True, params
+            )
+            probs.append(float(info.inject_prob))
+        inject[cap] = probs
+    assert inject[1.0][0] == 0.0 and inject[1.0][-1] > 0.5, inject
+    assert inject[0.2][0] == 0.0 and inject[0.2][1:] == pytest.approx([0.2, 0.2]), inject

@@ -325,7 +325,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         log_w_fast = running(state.log_w_fast, params.alpha_fast)
         ratio = jnp.exp(jnp.clip(log_w_fast - log_w_slow, -80.0, 80.0))
         both_finite = jnp.isfinite(log_w_slow) & jnp.isfinite(log_w_fast)
-        inject_prob = jnp.where(both_finite, jnp.maximum(0.0, 1.0 - ratio), 0.0)
+        inject_prob = jnp.where(both_finite, jnp.clip(1.0 - ratio, 0.0, params.max_inject), 0.0)
 
         est = best_cluster(moved, log_w, config.cluster_radius)
         ess = effective_sample_size(log_w)

@@ -14,6 +14,7 @@ demo's settings, 250-1000 particles, Gaussian 2 m / 2 rad around the first true 
 
     python bench/amcl_room.py [--seeds 3] [--frames 600]
     PYTHONPATH=/tmp/amcl_site python bench/amcl_room.py --only nav2
+    python bench/amcl_room.py --only furniture --set likelihood_exponent=1
 
 Prints one JSON line per run.
 """
@@ -27,6 +28,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+import yaml
 
 from sedar_jax.api import Localiser, enable_compilation_cache, odometry_deltas
 from sedar_jax.config import load_settings, settings_from_mapping
@@ -39,10 +41,14 @@ from sedar_jax.pf.sensors import Scan, beam_indices, log_likelihoods
 from sedar_jax.sim.office import default_office_path
 from sedar_jax.sim.simulate import simulate_sequence
 
+EXTRA_SETTINGS: dict[str, Any] = {}  # --set KEY=VALUE
+
 
 def room_localiser(seq: Any) -> Localiser:
     settings = settings_from_mapping(
-        {"min_particles": 250, "max_particles": 1000}, "bench", load_settings(demo_settings_path())
+        {"min_particles": 250, "max_particles": 1000, **EXTRA_SETTINGS},
+        "bench",
+        load_settings(demo_settings_path()),
     )
     return Localiser.for_sequence(seq, "amcl", settings)
 
@@ -94,7 +100,12 @@ def furniture(frames: int, seeds: int) -> None:
         loc = room_localiser(seq)
         for seed in range(seeds):
             result = loc.run_sequence(jax.random.key(seed), seq, init="room")
-            row = {"experiment": "furniture", "furniture": with_furniture, "seed": seed}
+            row = {
+                "experiment": "furniture",
+                "furniture": with_furniture,
+                "seed": seed,
+                "set": EXTRA_SETTINGS,
+            }
             print(json.dumps({**row, **summary(seq, result.poses)}), flush=True)
 
 
@@ -141,7 +152,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--rank-frames", type=int, default=32)
     ap.add_argument("--only", choices=("rank", "furniture", "nav2"))
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a setting (YAML value)")
     args = ap.parse_args()
+    EXTRA_SETTINGS.update({k: yaml.safe_load(v) for k, v in (item.split("=", 1) for item in args.set)})
     enable_compilation_cache()
     seq = simulate_sequence(load_map(default_office_path()), seed=0, num_frames=args.frames)
     if args.only in (None, "rank"):

@@ -461,8 +461,10 @@ def build_batched_run(
     """``batch(seed_keys[B], fields, frames, params, init_mean) -> (poses, localised,
     updated, fallback)``, each over [B, T, ...]: B whole runs as one program.
 
-    Each lane reproduces :meth:`Localiser.run_sequence` for its seed: ``k_init, k_run =
-    split(key)``, the initial state from ``k_init``, one key per frame from ``k_run``.
+    Each lane uses :meth:`Localiser.run_sequence`'s keys for its seed: ``k_init, k_run =
+    split(key)``, the initial state from ``k_init``, one key per frame from ``k_run``; so
+    it reproduces that run (up to float rounding) except with several KLD particle tiers,
+    which a lane does not use (see below).
 
     Args:
         config: the group's static configuration.

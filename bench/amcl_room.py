@@ -15,6 +15,7 @@ demo's settings, 250-1000 particles, Gaussian 2 m / 2 rad around the first true 
     python bench/amcl_room.py [--seeds 3] [--frames 600]
     PYTHONPATH=/tmp/amcl_site python bench/amcl_room.py --only nav2
     python bench/amcl_room.py --only furniture --set likelihood_exponent=1
+    python bench/amcl_room.py --only furniture --set do_beamskip=true
 
 Prints one JSON line per run.
 """

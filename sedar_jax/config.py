@@ -41,10 +41,6 @@ RAY_METHODS = ("march", "directional", "lut")
 NAV2_IGNORED = frozenset(
     {
         "base_frame_id",
-        "beam_skip_distance",
-        "beam_skip_error_threshold",
-        "beam_skip_threshold",
-        "do_beamskip",
         "global_frame_id",
         "lambda_short",
         "laser_min_range",
@@ -101,6 +97,11 @@ class Settings:
     update_min_d: float = 0.25
     update_min_a: float = 0.2
     resample_interval: int = 1
+    # nav2's beam skipping (likelihood_field_prob; here the amcl mode's likelihood field)
+    do_beamskip: bool = False
+    beam_skip_distance: float = 0.5
+    beam_skip_threshold: float = 0.3
+    beam_skip_error_threshold: float = 0.9
     # SeDAR's own
     ghost_factor: float = 3.0
     ghost_along_path: bool = True
@@ -134,6 +135,7 @@ class Settings:
 _FIELDS = {f.name: f for f in dataclasses.fields(Settings)}
 _POSITIVE = {
     "sigma_hit",
+    "beam_skip_distance",
     "laser_likelihood_max_dist",
     "ray_max_range",
     "pf_err",
@@ -164,6 +166,8 @@ _UNIT_INTERVAL = {
     "recovery_alpha_slow",
     "recovery_alpha_fast",
     "recovery_max_inject",
+    "beam_skip_threshold",
+    "beam_skip_error_threshold",
     "resample_ess_ratio",
     "localised_min_weight",
 }
@@ -344,6 +348,9 @@ class FilterConfig:
             the endpoint as the paper does.
         ghost_path_samples: points along the motion where the prior is evaluated.
         beam_aggregation: "product" (sum of logs) or "amcl-cubes" (AMCL's 1 + sum p^3).
+        beam_skip: ``amcl`` mode: nav2's beam skipping (``do_beamskip``): a beam whose
+            endpoint is near an obstacle for too few particles is left out as an
+            obstacle the map does not have.
         max_beams: beams used per scan, subsampled as AMCL does.
         ray_max_steps: sphere-tracing step budget per ray (``rays`` mode).
         ray_method: ``rays`` mode's caster, one of :data:`RAY_METHODS`: "march" (sphere
@@ -366,6 +373,7 @@ class FilterConfig:
     ghost_along_path: bool = True
     ghost_path_samples: int = 8
     beam_aggregation: str = "product"
+    beam_skip: bool = False
     max_beams: int = 60
     ray_max_steps: int = 64
     ray_method: str = "march"
@@ -412,6 +420,8 @@ class FilterParams(NamedTuple):
         update_min_d, update_min_a: f32[] m / rad, motion needed for a filter update.
         pf_err, pf_z: f32[] KLD sampling error bound and normal quantile (AMCL).
         alpha_slow, alpha_fast: f32[] augmented-MCL averaging rates (0 = off).
+        beam_skip_distance: f32[] m; beam_skip_threshold, beam_skip_error_threshold:
+            f32[] shares (nav2's beam skipping; used when ``FilterConfig.beam_skip``).
         max_inject: f32[] in [0, 1]: cap on the injection probability
             max(0, 1 - w_fast / w_slow) (1 = no cap, as nav2).
         resample_ess_ratio: f32[] also resample when ESS < ratio * active count.
@@ -442,6 +452,9 @@ class FilterParams(NamedTuple):
     alpha_slow: Any
     alpha_fast: Any
     max_inject: Any
+    beam_skip_distance: Any
+    beam_skip_threshold: Any
+    beam_skip_error_threshold: Any
     resample_ess_ratio: Any
     odom_jump_d: Any
     odom_jump_a: Any
@@ -469,6 +482,7 @@ def make_config(settings: Settings, mode: str, fixed_particles: bool = False) ->
         ghost_along_path=settings.ghost_along_path,
         ghost_path_samples=settings.ghost_path_samples,
         beam_aggregation=settings.beam_aggregation,
+        beam_skip=settings.do_beamskip and mode == "amcl",
         max_beams=settings.max_beams,
         ray_max_steps=settings.ray_max_steps,
         ray_method=settings.ray_method,
@@ -526,6 +540,9 @@ def make_params(
         alpha_slow=f32(settings.recovery_alpha_slow),
         alpha_fast=f32(settings.recovery_alpha_fast),
         max_inject=f32(settings.recovery_max_inject),
+        beam_skip_distance=f32(settings.beam_skip_distance),
+        beam_skip_threshold=f32(settings.beam_skip_threshold),
+        beam_skip_error_threshold=f32(settings.beam_skip_error_threshold),
         resample_ess_ratio=f32(settings.resample_ess_ratio),
         odom_jump_d=f32(settings.odom_jump_d),
         odom_jump_a=f32(settings.odom_jump_a),

@@ -18,7 +18,7 @@ import tiny_maps
 from jax import Array
 from oracle import SensorSetup, cell_centre_world, log_likelihoods, map_metres_to_world, oracle_fields
 
-from sedar_jax.config import BEAM_AGGREGATIONS, MODES, FilterConfig, Settings, make_params
+from sedar_jax.config import BEAM_AGGREGATIONS, MODES, FilterConfig, Settings, make_config, make_params
 from sedar_jax.fields import build_fields
 from sedar_jax.io.maps import FREE
 from sedar_jax.pf.sensors import log_likelihoods as engine_log_likelihoods
@@ -204,3 +204,26 @@ def test_rays_out_of_the_map_score_the_capped_distance() -> None:
     assert wall_scores[0] < wall_scores[4:].max()
     expected, _ = log_likelihoods(MAP, OF, SETUP, "rays", "product", poses[:2], BEARING, all_wall, range_)
     np.testing.assert_allclose(wall_scores[:2], expected, rtol=1e-4)
+
+
+def test_beam_skipping_drops_beams_most_particles_put_in_open_space() -> None:
+    """nav2's do_beamskip: a beam is kept when at least beam_skip_threshold (0.3) of the
+    particles put its endpoint within beam_skip_distance (0.5 m) of an obstacle; if more
+    than beam_skip_error_threshold of the beams would go, all are kept."""
+    from sedar_jax.pf.sensors import _mixture, beams_to_keep
+
+    config = FilterConfig(mode="amcl", beam_skip=True)
+    params = make_params(Settings(do_beamskip=True), ("wall",), 4.5)
+    near = float(jnp.log(_mixture(jnp.float32(0.1), params.sigma_hit, params)))
+    far = float(jnp.log(_mixture(jnp.float32(1.5), params.sigma_hit, params)))
+    n = 10
+    shares = (1.0, 0.2, 0.4, 1.0)  # share of particles whose endpoint is near a wall
+    score = jnp.asarray([[near if i < round(s * n) else far for s in shares] for i in range(n)], jnp.float32)
+    valid = jnp.ones(len(shares), bool)
+    np.testing.assert_array_equal(beams_to_keep(score, valid, params, config), [True, False, True, True])
+    # One beam of four would go: more than an error threshold of 0.2 -> keep them all.
+    strict = params._replace(beam_skip_error_threshold=jnp.float32(0.2))
+    np.testing.assert_array_equal(beams_to_keep(score, valid, strict, config), [True] * 4)
+    # Only the amcl mode skips beams.
+    assert make_config(Settings(do_beamskip=True), "amcl").beam_skip
+    assert not make_config(Settings(do_beamskip=True), "range-combined").beam_skip

@@ -190,7 +190,26 @@ def range_log_likelihoods(
         layer = jnp.where(has_label, slot, num_slots)
         valid = has_range & has_label if config.mode == "range-label" else has_range
     score = _gather_scores(tables, layer[None, :], flat, inside)
+    if config.beam_skip:
+        valid = valid & beams_to_keep(score, valid, params, config)
     return aggregate_scores(score, valid[None, :], config.beam_aggregation)
+
+
+def beams_to_keep(score: Array, valid: Array, params: FilterParams, config: FilterConfig) -> Array:
+    """nav2's beam skipping, bool[K]: keep a beam if its endpoint lies within
+    ``beam_skip_distance`` of an obstacle for at least ``beam_skip_threshold`` of the
+    particles (``score`` f32[N, K], the ``amcl`` layer's scores); a beam that most
+    particles put in open space probably hit something the map lacks (furniture, a
+    person). If more than ``beam_skip_error_threshold`` of the valid beams would go, the
+    cloud is more likely wrong than the map, and every beam is kept (as nav2)."""
+    near = _mixture(params.beam_skip_distance, params.sigma_hit, params)
+    near_score = near * near * near if config.beam_aggregation == "amcl-cubes" else jnp.log(near)
+    share = jnp.mean((score >= near_score).astype(jnp.float32), axis=0)
+    keep = share >= params.beam_skip_threshold
+    num_valid = jnp.sum(valid)
+    skipped = jnp.sum(valid & ~keep)
+    too_many = skipped.astype(jnp.float32) > params.beam_skip_error_threshold * num_valid
+    return keep | too_many
 
 
 def rays_log_likelihoods(

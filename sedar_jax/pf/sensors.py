@@ -201,7 +201,9 @@ def beams_to_keep(score: Array, valid: Array, params: FilterParams, config: Filt
     particles (``score`` f32[N, K], the ``amcl`` layer's scores); a beam that most
     particles put in open space probably hit something the map lacks (furniture, a
     person). If more than ``beam_skip_error_threshold`` of the valid beams would go, the
-    cloud is more likely wrong than the map, and every beam is kept (as nav2)."""
+    cloud is more likely wrong than the map, and every beam is kept (as nav2). Every
+    slot counts, unweighted as in nav2: with KLD the inactive slots hold poses from the
+    same resampling as the live ones."""
     near = _mixture(params.beam_skip_distance, params.sigma_hit, params)
     near_score = near * near * near if config.beam_aggregation == "amcl-cubes" else jnp.log(near)
     share = jnp.mean((score >= near_score).astype(jnp.float32), axis=0)

@@ -117,7 +117,12 @@ class Settings:
     likelihood_exponent: float = 0.1
     tempering_min_ess: float = 0.0
     ray_max_steps: int = 64
-    ray_max_range: float = 10.0
+    # Rays longer than this (m) score as a miss; <= 0 means no limit (the map's edge).
+    # A cap cuts the likelihood off sharply at a distance the scan knows nothing about:
+    # columns beyond a camera's label range are label 0 and carry no term, so the cap
+    # only penalises particles near the truth. On the built-in office, rays converged
+    # globally on 0/5 seeds with 10 m and 5/5 without (docs/RESULTS.md section 2).
+    ray_max_range: float = -1.0
     ray_method: str = "lut"
     ray_lut_bins: int = 128
     # ours
@@ -137,7 +142,6 @@ _POSITIVE = {
     "sigma_hit",
     "beam_skip_distance",
     "laser_likelihood_max_dist",
-    "ray_max_range",
     "pf_err",
     "cluster_radius",
     "localised_max_std",
@@ -408,7 +412,7 @@ class FilterParams(NamedTuple):
         sigma_label: f32[L] m per class slot; NaN = derive sigma_hit / sqrt(P(l)).
         max_dist: f32[] m, cap of every distance field (laser_likelihood_max_dist).
         range_max: f32[] m, ranges at or above it carry no term.
-        ray_max_range: f32[] m, rays longer than this score as a miss.
+        ray_max_range: f32[] m, rays longer than this score as a miss (inf: no limit).
         w_occ, w_lbl: f32[] range/label mixture weights of ``range-combined``.
         ghost_factor: f32[] 1/m, eps_g of the ghost-factor prior.
         likelihood_exponent: f32[] in (0, 1]: the scan's log likelihood is multiplied
@@ -527,7 +531,7 @@ def make_params(
         sigma_label=sigma_label,
         max_dist=f32(settings.laser_likelihood_max_dist),
         range_max=f32(effective_range_max),
-        ray_max_range=f32(settings.ray_max_range),
+        ray_max_range=f32(settings.ray_max_range if settings.ray_max_range > 0 else np.inf),
         w_occ=f32(settings.w_occ),
         w_lbl=f32(settings.w_lbl),
         ghost_factor=f32(settings.ghost_factor),

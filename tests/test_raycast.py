@@ -149,7 +149,7 @@ def corridor() -> Batch:
         semantic_map,
         0.0,
         1.0,
-        Settings().ray_max_range,
+        10.0,
         3,
         steps=(DEFAULT_STAGES, SINGLE_STAGE, LARGE_BUDGET),
         free_only=True,

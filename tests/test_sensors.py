@@ -227,3 +227,26 @@ def test_beam_skipping_drops_beams_most_particles_put_in_open_space() -> None:
     # Only the amcl mode skips beams.
     assert make_config(Settings(do_beamskip=True), "amcl").beam_skip
     assert not make_config(Settings(do_beamskip=True), "range-combined").beam_skip
+
+
+def test_rays_have_no_length_limit_unless_one_is_set() -> None:
+    """By default (``ray_max_range`` <= 0) a ray runs to the map's edge: looking down an
+    11.5 m corridor at its end wall scores as a wall hit. With a 10 m cap the same ray
+    is a miss and scores the capped (worst) distance."""
+    semantic_map = tiny_maps.corridor_with_rooms()  # 12.1 m long corridor, y 0.2-1.1 m
+    fields_np, report = build_fields(semantic_map)
+    fields = jax.device_put(fields_np)
+    config = FilterConfig(mode="rays", capacity=1, min_particles=1, max_beams=1)
+    scan = make_scan(jnp.zeros(1), jnp.array([tiny_maps.WALL]), jnp.full(1, jnp.nan), np.arange(1))
+    pose = jnp.array([[0.5, 0.65, 0.0]], jnp.float32)  # facing +x along the corridor
+    scores = {}
+    for cap in (Settings().ray_max_range, 10.0):
+        params = make_params(Settings(ray_max_range=cap), report.class_names, 4.5)
+        log_lik, unfinished = engine_log_likelihoods(fields, jax.device_put(params), pose, scan, config)
+        assert int(unfinished) == 0
+        scores[cap] = float(log_lik[0])
+    assert Settings().ray_max_range <= 0
+    assert np.isinf(make_params(Settings(), report.class_names, 4.5).ray_max_range)
+    on_the_wall = math.log(0.5 + 0.5 / 4.5)  # z_hit * exp(0) + z_rand / range_max
+    assert scores[Settings().ray_max_range] == pytest.approx(on_the_wall, abs=1e-5)
+    assert scores[10.0] < on_the_wall - 1.0

@@ -1,10 +1,17 @@
-"""Global localisation on the small building: how many seeds converge, and when.
+"""Global localisation on the small building (or the office): how many seeds converge, and when.
 
 The measurement behind tests/test_global.py and docs/RESULTS.md section 2, for any
-mode (``rays`` at 50k particles is too slow for the test suite on a 2-core CPU).
-Prints one JSON line per seed.
+mode. Prints one JSON line per seed.
 
     python bench/global_localisation.py --mode rays --seeds 10 --frames 400 [--labels random]
+        [--set ray_max_range=10] [--label-range 30]
+    python bench/global_localisation.py --building office --mode rays --seeds 5 --frames 600
+
+``--building small`` (default): ten look-alike rooms, one simulated sequence per seed
+(sequence seed 100 + seed), as tests/test_global.py. ``--building office``: the
+built-in office and the demo's protocol, one sequence (seed 0) and the seed picks the
+filter's start and noise only. ``--label-range`` is how far the simulated camera sees
+labels (m; 10 by default, label 0 beyond).
 """
 
 from __future__ import annotations
@@ -19,8 +26,10 @@ import yaml
 
 from sedar_jax.api import Localiser, enable_compilation_cache
 from sedar_jax.config import Settings, settings_from_mapping
+from sedar_jax.io.maps import load_map
 from sedar_jax.metrics import convergence_frame
-from sedar_jax.sim.office import generate_small_building
+from sedar_jax.sim.office import default_office_path, generate_small_building
+from sedar_jax.sim.sensor import SedarCamera
 from sedar_jax.sim.simulate import simulate_sequence
 
 
@@ -40,6 +49,8 @@ def main() -> None:
         help="any other setting (YAML value), e.g. --set resample_ess_ratio=0.5",
     )
     parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--building", choices=("small", "office"), default="small")
+    parser.add_argument("--label-range", type=float, default=None, help="camera label range, m")
     args = parser.parse_args()
     enable_compilation_cache()
     lo, hi = (int(v) for v in args.particles.split(":"))
@@ -54,11 +65,13 @@ def main() -> None:
     )
     extra = {k: yaml.safe_load(v) for k, v in (item.split("=", 1) for item in args.set)}
     settings = settings_from_mapping(extra, "--set", settings)
-    building = generate_small_building(0)
+    building = generate_small_building(0) if args.building == "small" else load_map(default_office_path())
     classes = np.array(sorted(building.classes), np.uint8)
+    options = {} if args.label_range is None else {"camera": SedarCamera(label_max_m=args.label_range)}
     loc = None
     for seed in range(args.first_seed, args.first_seed + args.seeds):
-        seq = simulate_sequence(building, seed=100 + seed, num_frames=args.frames)
+        sequence_seed = 100 + seed if args.building == "small" else 0
+        seq = simulate_sequence(building, seed=sequence_seed, num_frames=args.frames, **options)
         labels = seq.label
         rng = np.random.default_rng(seed)
         if args.labels == "random":
@@ -78,6 +91,8 @@ def main() -> None:
             json.dumps(
                 {
                     "mode": args.mode,
+                    "building": args.building,
+                    "label_range": args.label_range,
                     "seed": seed,
                     "labels": args.labels,
                     "set": extra,

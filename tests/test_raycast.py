@@ -223,7 +223,7 @@ def test_default_step_budget_suffices_on_corridor(corridor: Batch, record_proper
     assert not b.unfinished(LARGE_BUDGET).any()
     # rays that need more than the budget when every ray may take all of it
     over_budget = b.unfinished(SINGLE_STAGE)
-    # the engine's staged march: rays out of steps or out of a stage's buffer
+    # the engine's staged march: rays out of steps
     staged = b.unfinished(DEFAULT_STAGES)
     assert b.engine[DEFAULT_STAGES]["num_unfinished"] == int(staged.sum())
     assert b.engine[SINGLE_STAGE]["num_unfinished"] == int(over_budget.sum())
@@ -243,6 +243,22 @@ def test_default_step_budget_suffices_on_corridor(corridor: Batch, record_proper
     assert np.all(b.gap[hits & ~same] < CORNER_GAP)
     assert share_budget >= BUDGET_MIN
     assert share_staged >= BUDGET_MIN
+
+
+def test_a_small_stage_buffer_still_marches_every_unfinished_ray(corridor: Batch) -> None:
+    """A later stage's share sizes its buffer, not who gets its steps: with a 1 %
+    buffer after one step (far more rays unfinished than it holds) the rays end where
+    a single 64-step march over every ray puts them."""
+    b = corridor
+    after_one = b.cast(b.xy, b.angle, ((1, 1.0),))
+    assert int(after_one["num_unfinished"]) > 10 * math.ceil(0.01 * NUM_RAYS)
+    staged = b.cast(b.xy, b.angle, ((1, 1.0), (DEFAULT_STEPS - 1, 0.01)))
+    single = b.engine[SINGLE_STAGE]
+    np.testing.assert_array_equal(staged["hit"], single["hit"])
+    np.testing.assert_array_equal(staged["row"][single["hit"]], single["row"][single["hit"]])
+    np.testing.assert_array_equal(staged["col"][single["hit"]], single["col"][single["hit"]])
+    np.testing.assert_allclose(staged["t"], single["t"], rtol=1e-6)
+    assert staged["num_unfinished"] == single["num_unfinished"]
 
 
 def test_jit_and_no_jit_agree(batches: dict[str, Batch]) -> None:

@@ -49,12 +49,17 @@ class RayHits(NamedTuple):
 
 
 def default_stages(max_steps: int, method: str = "march") -> tuple[tuple[int, float], ...]:
-    """Split a step budget into stages of (steps, share of rays that may take part).
+    """Split a step budget into stages of (steps, buffer share).
 
-    ``march``: in the default office ~94 % of rays stop within 12-16 steps and 99.1 %
-    within 32, 99.9 % within 64. ``directional``: ~85 % within 6 steps, 99 % within 12,
-    99.6 % within 16. Compaction costs about as much as a few marching steps over all
-    rays, so there are only three stages.
+    The first stage marches every ray. Each later stage gives every still unfinished
+    ray its steps, in a buffer of ``share`` x R rays that is refilled until none is
+    left (:func:`_march_unfinished`), so the share sets the cost of a refill, not who
+    gets the steps. ``march``: for random rays from free cells of the default office
+    (10 m), ~94 % stop within 12-16 steps and 99.1 % within 32, 99.9 % within 64.
+    ``directional``: ~85 % within 6 steps, 99 % within 12, 99.6 % within 16. A
+    filter's particles see more long rays than that (corridors; no length limit).
+    Compaction costs about as much as a few marching steps over all rays, so there are
+    only three stages.
     """
     if method == "directional":
         plan = ((6, 1.0), (8, 0.2), (max(max_steps - 14, 0), 0.02))
@@ -169,6 +174,55 @@ def _compact(mask: Array, size: int) -> Array:
     return jnp.full(size, num, jnp.int32).at[target].set(jnp.arange(num, dtype=jnp.int32), mode="drop")
 
 
+def _march_unfinished(
+    fields: MapFields,
+    u0: Array,
+    v0: Array,
+    du: Array,
+    dv: Array,
+    max_cells: Array,
+    t: Array,
+    steps: int,
+    size: int,
+    table: Array | None,
+    ray_bin: Array | None,
+) -> Array:
+    """Give every unfinished ray ``steps`` more steps, ``size`` rays at a time.
+
+    Marching only the unfinished rays, gathered into a buffer of ``size``, is what makes
+    the later stages cheap. When more than ``size`` rays are unfinished the buffer is
+    refilled until each of them has had its steps: a fixed single buffer would leave
+    the rest unfinished (scored as misses), which on long corridors or a wide particle
+    cloud was a quarter of all rays.
+    """
+    num_rays = u0.shape[0]
+    # Rays this stage still owes steps to. A ray leaves the set when its batch is
+    # marched; the others have not moved, so the set needs no new probe per batch.
+    owed = ~_probe(fields, u0 + t * du, v0 + t * dv, t, max_cells, table, ray_bin)[0]
+
+    def batch(carry: tuple[Array, Array]) -> tuple[Array, Array]:
+        t, owed = carry
+        idx = _compact(owed, size)
+        # padding slots march a copy of the last ray; the scatters drop them
+        safe = jnp.minimum(idx, num_rays - 1)
+        t_s = _march(
+            fields,
+            u0[safe],
+            v0[safe],
+            du[safe],
+            dv[safe],
+            max_cells,
+            t[safe],
+            steps,
+            table,
+            None if ray_bin is None else ray_bin[safe],
+        )
+        return t.at[idx].set(t_s, mode="drop"), owed.at[idx].set(False, mode="drop")
+
+    t, _ = jax.lax.while_loop(lambda carry: jnp.any(carry[1]), batch, (t, owed))
+    return t
+
+
 def cast_rays(
     fields: MapFields,
     u0: Array,
@@ -208,23 +262,7 @@ def cast_rays(
             t = _march(fields, u0, v0, du, dv, max_cells, t, steps, table, ray_bin)
             continue
         size = max(1, min(num_rays, math.ceil(share * num_rays)))
-        finished = _probe(fields, u0 + t * du, v0 + t * dv, t, max_cells, table, ray_bin)[0]
-        idx = _compact(~finished, size)
-        # padding slots march a copy of the last ray; the scatter drops them
-        safe = jnp.minimum(idx, num_rays - 1)
-        t_s = _march(
-            fields,
-            u0[safe],
-            v0[safe],
-            du[safe],
-            dv[safe],
-            max_cells,
-            t[safe],
-            steps,
-            table,
-            None if ray_bin is None else ray_bin[safe],
-        )
-        t = t.at[idx].set(t_s, mode="drop")
+        t = _march_unfinished(fields, u0, v0, du, dv, max_cells, t, steps, size, table, ray_bin)
     end = _probe(fields, u0 + t * du, v0 + t * dv, t, max_cells, table, ray_bin)
     finished, hit, flat_index = end[0], end[1], end[5]
     return RayHits(t, flat_index, hit, jnp.sum(~finished).astype(jnp.int32))

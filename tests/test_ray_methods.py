@@ -211,3 +211,44 @@ def test_a_table_too_large_falls_back_to_the_exact_method(monkeypatch: pytest.Mo
         big = api.Localiser(semantic_map, "rays", bearing, 4.0, Settings(ray_method="lut"))
     assert big.config.ray_method == "directional" and big.fields.ray_lut is None
     assert big.fields.ray_dir is not None
+
+
+def test_first_hit_tables_are_kept_on_disk(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A table built once is loaded from the disk cache by the next process (here: an
+    empty in-process cache); a corrupt file is rebuilt and replaced; "off" writes
+    nothing; an unwritable cache only warns."""
+    from sedar_jax.pf import ray_lut
+
+    fields = jax.device_put(build_fields(tiny_maps.box_room())[0])
+    monkeypatch.setenv("SEDAR_JAX_TABLE_CACHE", str(tmp_path / "tables"))
+    monkeypatch.setattr(ray_lut, "_CACHE", {})
+    built = ray_lut.first_hit_table(fields, 16)
+    (stored,) = (tmp_path / "tables").iterdir()
+    np.testing.assert_array_equal(np.load(stored), built)
+
+    def no_build(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the table should have come from the disk cache")
+
+    monkeypatch.setattr(ray_lut, "_CACHE", {})
+    real_build = ray_lut.build_first_hit_table
+    monkeypatch.setattr(ray_lut, "build_first_hit_table", no_build)
+    np.testing.assert_array_equal(ray_lut.first_hit_table(fields, 16), built)
+
+    stored.write_bytes(b"not an npy file")
+    monkeypatch.setattr(ray_lut, "_CACHE", {})
+    monkeypatch.setattr(ray_lut, "build_first_hit_table", real_build)
+    np.testing.assert_array_equal(ray_lut.first_hit_table(fields, 16), built)
+    np.testing.assert_array_equal(np.load(stored), built)
+
+    monkeypatch.setenv("SEDAR_JAX_TABLE_CACHE", "off")
+    monkeypatch.setattr(ray_lut, "_CACHE", {})
+    assert ray_lut.table_cache_dir() is None
+    np.testing.assert_array_equal(ray_lut.first_hit_table(fields, 8), real_build(fields, 8)[0])
+    assert [p.name for p in (tmp_path / "tables").iterdir()] == [stored.name]
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    monkeypatch.setenv("SEDAR_JAX_TABLE_CACHE", str(blocker / "tables"))
+    monkeypatch.setattr(ray_lut, "_CACHE", {})
+    with pytest.warns(UserWarning, match="cannot cache the first-hit table"):
+        np.testing.assert_array_equal(ray_lut.first_hit_table(fields, 16), built)

@@ -17,13 +17,23 @@ along the bin direction lands inside that cell; ``LUT_MISS`` when the ray leaves
 first. ``scale`` is as fine as the map's diagonal allows (at most ``MAX_SCALE``), so
 only chords shorter than about 2 / scale cells (a ray clipping a corner) can decode
 into a neighbour. H x W x B x 2 bytes (the office at 128 bins: 59 MB).
+
+Building a table takes seconds to minutes (the office: about 10 s on 2 cores), so
+besides the in-process cache each table is kept on disk, keyed by the map's stopping
+cells, the bin count and ``TABLE_VERSION``: by default under
+``~/.cache/sedar_jax/first_hit``, elsewhere with ``SEDAR_JAX_TABLE_CACHE=DIR``, not at
+all with ``SEDAR_JAX_TABLE_CACHE=off``. A file that does not load as the expected
+array is rebuilt and replaced; a cache that cannot be written is skipped with a
+warning.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
+import os
 import warnings
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -31,9 +41,13 @@ import numpy as np
 from jax import Array
 
 from sedar_jax.fields import MapFields
+from sedar_jax.io.atomic import atomic_write_with
 from sedar_jax.pf.raycast import cast_rays, heading_bins
 
 LUT_MISS = 65535
+#: Bump when what a table holds changes (encoding, bin centres, the marcher's answer):
+#: it is part of the on-disk cache key.
+TABLE_VERSION = 1
 #: Largest table ``Localiser`` builds; a bigger map falls back to "directional".
 LUT_MAX_MB = 1024.0
 MAX_SCALE = 256.0  # codes per cell, at most
@@ -157,19 +171,65 @@ _CACHE: dict[tuple[str, int], np.ndarray] = {}
 _CACHE_SIZE = 2
 
 
-def attach_first_hit_table(fields: MapFields, num_bins: int) -> MapFields:
-    """``fields`` with ``ray_lut`` set, built once per map and bin count per process
-    (the last two are kept: a demo or a sweep makes several Localisers on one map)."""
+def table_cache_dir() -> Path | None:
+    """Where first-hit tables are kept on disk (None: not at all); see the module doc."""
+    setting = os.environ.get("SEDAR_JAX_TABLE_CACHE")
+    if setting is None:
+        return Path.home() / ".cache" / "sedar_jax" / "first_hit"
+    if setting.strip().lower() in ("", "off", "0", "none"):
+        return None
+    return Path(setting)
+
+
+def _load_cached(path: Path, shape: tuple[int, int, int]) -> np.ndarray | None:
+    """The table stored at ``path`` if it is a u16 array of ``shape``, else None."""
+    if not path.is_file():
+        return None
+    try:
+        table = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    if not isinstance(table, np.ndarray) or table.dtype != np.uint16 or table.shape != shape:
+        return None
+    return table
+
+
+def _store(path: Path, table: np.ndarray) -> None:
+    try:
+        atomic_write_with(path, lambda handle: np.save(handle, table))
+    except OSError as error:
+        warnings.warn(f"ray_lut: cannot cache the first-hit table in {path.parent}: {error}", stacklevel=3)
+
+
+def first_hit_table(fields: MapFields, num_bins: int) -> np.ndarray:
+    """The first-hit table of ``fields``: from memory, from the disk cache, or built
+    (and then cached in both)."""
     stop = np.ascontiguousarray(np.asarray(fields.ray_dist) < 0)
-    key = (hashlib.sha256(stop.tobytes() + str(stop.shape).encode()).hexdigest(), num_bins)
-    if key not in _CACHE:
+    digest = hashlib.sha256(stop.tobytes() + str(stop.shape).encode()).hexdigest()
+    key = (digest, num_bins)
+    if key in _CACHE:
+        return _CACHE[key]
+    shape = (stop.shape[0], stop.shape[1], num_bins)
+    directory = table_cache_dir()
+    path = None if directory is None else directory / f"{digest[:40]}-b{num_bins}-v{TABLE_VERSION}.npy"
+    table = None if path is None else _load_cached(path, shape)
+    if table is None:
         table, unfinished = build_first_hit_table(fields, num_bins)
         if unfinished:
             warnings.warn(
                 f"ray_lut: {unfinished} of {table.size} table rays ran out of steps and count as misses",
-                stacklevel=2,
+                stacklevel=3,
             )
-        while len(_CACHE) >= _CACHE_SIZE:
-            _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = table
-    return fields._replace(ray_lut=jnp.asarray(_CACHE[key]))
+        if path is not None:
+            _store(path, table)
+    while len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = table
+    return table
+
+
+def attach_first_hit_table(fields: MapFields, num_bins: int) -> MapFields:
+    """``fields`` with ``ray_lut`` set (:func:`first_hit_table`: built once per map and
+    bin count, kept on disk and for the last two maps of this process, as a demo or a
+    sweep makes several Localisers on one map)."""
+    return fields._replace(ray_lut=jnp.asarray(first_hit_table(fields, num_bins)))

@@ -195,7 +195,8 @@ def map_errors(args: argparse.Namespace) -> None:
         for mode in args.modes.split(","):
             ghosts = [float(g) for g in args.ghost.split(",")] if mode != "amcl" else [0.0]
             for ghost in ghosts:
-                settings = tracking_settings(args.particles, ghost_factor=ghost)
+                cap = {} if args.ray_max_range is None else {"ray_max_range": args.ray_max_range}
+                settings = tracking_settings(args.particles, ghost_factor=ghost, **cap)
                 mean_err, within = [], []
                 for seed, seq in enumerate(seqs):
                     error, _ = runner.run(mode, settings, seq, seed)
@@ -209,6 +210,7 @@ def map_errors(args: argparse.Namespace) -> None:
                             "condition": condition,
                             "mode": mode,
                             "ghost_factor": ghost,
+                            "ray_max_range": settings.ray_max_range,
                             "particles": args.particles,
                             "seeds": args.seeds,
                             "frames": args.frames,
@@ -240,6 +242,7 @@ def main() -> None:
     m.add_argument("--modes", default=",".join(MODES))
     m.add_argument("--ghost", default="3,1,0.3", help="eps_g values (SeDAR modes)")
     m.add_argument("--conditions", default=",".join(CONDITIONS))
+    m.add_argument("--ray-max-range", type=float, default=None, help="m; default: the setting's default")
     args = ap.parse_args()
     enable_compilation_cache()
     {"kidnap": kidnap, "map-errors": map_errors}[args.experiment](args)

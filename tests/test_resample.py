@@ -17,7 +17,7 @@ from sedar_jax.config import RESAMPLERS, Settings
 from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.resample import RESAMPLERS as RESAMPLER_FNS
-from sedar_jax.pf.resample import _search, adaptive_exponent, normalise_log_weights
+from sedar_jax.pf.resample import _cdf, _search, _search_sorted, adaptive_exponent, normalise_log_weights
 
 NUM_KEYS = 4000
 SIGMAS = 5.0
@@ -86,6 +86,42 @@ def test_search_edge_queries() -> None:
     idx = np.asarray(jax.jit(_search)(_log(w), queries))
     assert np.all(w[idx] > 0), idx
     assert idx[0] == 2 and idx[-1] == 5
+
+
+@pytest.mark.parametrize("num", [1, 7, 250, 50_000, 1_000_000])
+def test_sorted_search_equals_the_binary_search(num: int) -> None:
+    """systematic / stratified use an O(N) merge; it must pick exactly the particles a
+    binary search on the same CDF picks, zero-weight runs and a flat tail included."""
+    rng = np.random.default_rng(num)
+    for spread in (0.0, 1.0, 12.0):
+        log_w = rng.normal(size=num) * spread
+        log_w[rng.uniform(size=num) < 0.2] = -np.inf
+        log_w[-num // 3 :] = -np.inf
+        log_w[0] = 0.0
+        log_w = jnp.asarray(log_w - np.logaddexp.reduce(log_w), jnp.float32)
+        for queries in (
+            (0.37 + np.arange(num)) / num,  # systematic
+            (rng.uniform(size=num) + np.arange(num)) / num,  # stratified
+            (np.zeros(num) + np.arange(num)) / num,  # offset 0: a query on every step
+        ):
+            q = jnp.asarray(queries, jnp.float32)
+            merged = np.asarray(jax.jit(_search_sorted)(log_w, q))
+            searched = np.asarray(jax.jit(_search)(log_w, q))
+            np.testing.assert_array_equal(merged, searched)
+            assert np.all(np.isfinite(np.asarray(log_w)[merged]))
+
+
+def test_cdf_is_monotone_and_flat_on_zero_weights() -> None:
+    """At a million particles XLA's float32 prefix sum alone dips and steps."""
+    rng = np.random.default_rng(3)
+    w = rng.gamma(0.5, size=1_000_000)
+    w[rng.uniform(size=w.size) < 0.3] = 0.0
+    with np.errstate(divide="ignore"):
+        cdf = np.asarray(jax.jit(_cdf)(jnp.asarray(np.log(w / w.sum()), jnp.float32)))
+    assert np.all(np.diff(cdf) >= 0)
+    zero = np.flatnonzero(w[1:] == 0) + 1
+    np.testing.assert_array_equal(cdf[zero], cdf[zero - 1])
+    assert cdf[-1] == 1.0
 
 
 def test_normalise_falls_back_to_uniform() -> None:

@@ -91,23 +91,75 @@ def adaptive_exponent(
     return jax.lax.cond(min_ess_ratio > 0, search, lambda: jnp.asarray(max_exponent, jnp.float32))
 
 
+def _cdf(log_w: Array) -> Array:
+    """f32[N] normalised cumulative weights, non-decreasing, and flat on zero weights.
+
+    XLA's float32 prefix sum is a tree, not a left-to-right loop: at N ~ 1M its
+    rounding can make the running total dip or step up at a zero-weight particle. A
+    running maximum over the totals, with a zero-weight particle's own total left out,
+    restores both properties that the searches rely on.
+    """
+    w = jnp.exp(log_w)
+    total = jnp.cumsum(w)
+    cdf = jax.lax.cummax(jnp.where(w > 0, total, -jnp.inf))
+    return cdf / cdf[-1]
+
+
+def _cap(cdf: Array, queries: Array) -> Array:
+    """Queries capped just below the CDF's last value (so no search passes the last
+    weighted particle)."""
+    return jnp.minimum(queries, jnp.nextafter(cdf[-1], jnp.float32(0.0)))
+
+
 def _search(log_w: Array, queries: Array) -> Array:
-    cdf = jnp.cumsum(jnp.exp(log_w))
-    cdf = cdf / cdf[-1]
-    queries = jnp.minimum(queries, jnp.nextafter(cdf[-1], jnp.float32(0.0)))
-    return jnp.searchsorted(cdf, queries, side="right").astype(jnp.int32)
+    """i32[M] for any f32[M] queries in [0, 1]: the first particle whose CDF exceeds
+    each query (a binary search per query)."""
+    cdf = _cdf(log_w)
+    return jnp.searchsorted(cdf, _cap(cdf, queries), side="right").astype(jnp.int32)
+
+
+def _search_sorted(log_w: Array, queries: Array) -> Array:
+    """The same indices as :func:`_search` for non-decreasing queries with
+    ``queries[j]`` within one slot of ``j / M`` (systematic and stratified), in O(N + M)
+    instead of a binary search per query.
+
+    A merge: particle i is picked for the queries between ``m[i - 1]`` and ``m[i]``,
+    where ``m[i]`` counts the queries below its CDF value, so the index of query j is
+    the number of particles with ``m[i] <= j``. ``m`` is estimated from ``cdf * M``
+    and corrected against the actual queries; if a correction was not enough (it always
+    is for these queries) the binary search runs instead.
+    """
+    num_samples = queries.shape[0]
+    cdf = _cdf(log_w)
+    queries = _cap(cdf, queries)
+
+    def query(j: Array) -> Array:
+        return queries[jnp.clip(j, 0, num_samples - 1)]
+
+    below = jnp.clip(jnp.round(cdf * num_samples), 0, num_samples).astype(jnp.int32)
+    for _ in range(2):
+        below = jnp.where((below > 0) & (query(below - 1) >= cdf), below - 1, below)
+        below = jnp.where((below < num_samples) & (query(below) < cdf), below + 1, below)
+    exact = jnp.all(
+        ((below == 0) | (query(below - 1) < cdf)) & ((below == num_samples) | (query(below) >= cdf))
+    )
+    below = jax.lax.cond(
+        exact, lambda: below, lambda: jnp.searchsorted(queries, cdf, side="left").astype(jnp.int32)
+    )
+    starts = jnp.zeros(num_samples + 1, jnp.int32).at[below].add(1)
+    return jnp.cumsum(starts)[:num_samples]
 
 
 def systematic(key: Array, log_w: Array, num_samples: int) -> Array:
     """Systematic resampling: one uniform offset, evenly spaced queries."""
     offset = jax.random.uniform(key, ())
-    return _search(log_w, (offset + jnp.arange(num_samples)) / num_samples)
+    return _search_sorted(log_w, (offset + jnp.arange(num_samples)) / num_samples)
 
 
 def stratified(key: Array, log_w: Array, num_samples: int) -> Array:
     """Stratified resampling: one uniform draw per stratum."""
     u = jax.random.uniform(key, (num_samples,))
-    return _search(log_w, (u + jnp.arange(num_samples)) / num_samples)
+    return _search_sorted(log_w, (u + jnp.arange(num_samples)) / num_samples)
 
 
 def multinomial(key: Array, log_w: Array, num_samples: int) -> Array:

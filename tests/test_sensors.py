@@ -250,3 +250,26 @@ def test_rays_have_no_length_limit_unless_one_is_set() -> None:
     on_the_wall = math.log(0.5 + 0.5 / 4.5)  # z_hit * exp(0) + z_rand / range_max
     assert scores[Settings().ray_max_range] == pytest.approx(on_the_wall, abs=1e-5)
     assert scores[10.0] < on_the_wall - 1.0
+
+
+@pytest.mark.parametrize("mode", ["amcl", "range-label", "range-combined"])
+def test_particle_chunks_give_the_same_likelihoods(mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """On CPU the range modes score particles in chunks; 64 particles in chunks of 5
+    (the last one padded) must give exactly the values of one chunk, and the oracle's."""
+    from sedar_jax.pf import sensors
+
+    poses = random_particles(5)
+    label, range_ = random_scan(5)
+    config = FilterConfig(mode=mode, capacity=NUM_PARTICLES, min_particles=1)
+    scan = make_scan(jnp.asarray(BEARING), jnp.asarray(label), jnp.asarray(range_), np.arange(NUM_BEAMS))
+
+    def run() -> np.ndarray:
+        # not jitted: every call traces afresh and sees the patched chunk size
+        return np.asarray(engine_log_likelihoods(FIELDS, PARAMS, jnp.asarray(poses), scan, config)[0])
+
+    whole = run()
+    monkeypatch.setattr(sensors, "CHUNK_BEAMS", 5 * NUM_BEAMS)
+    chunked = run()
+    np.testing.assert_array_equal(chunked, whole)
+    expected, _ = log_likelihoods(MAP, OF, SETUP, mode, "product", poses, BEARING, label, range_)
+    np.testing.assert_allclose(chunked, expected, rtol=1e-4, atol=1e-5)

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from sedar_jax.pf.geometry import wrap_angle
+from sedar_jax.pf.geometry import sincos, wrap_angle
 
 HASH_BITS = 16
 MEAN_SHIFT_ITERATIONS = 4
@@ -97,7 +97,8 @@ def best_cluster(poses: Array, log_w: Array, radius: float) -> Estimate:
     total = jnp.sum(wm)
     wn = wm / total
     mean_x, mean_y = jnp.sum(wn * x), jnp.sum(wn * y)
-    mean_theta = jnp.arctan2(jnp.sum(wn * jnp.sin(theta)), jnp.sum(wn * jnp.cos(theta)))
+    sin_theta, cos_theta = sincos(theta)
+    mean_theta = jnp.arctan2(jnp.sum(wn * sin_theta), jnp.sum(wn * cos_theta))
     dev = (x - mean_x, y - mean_y, wrap_angle(theta - mean_theta))
     cov = jnp.stack([jnp.stack([jnp.sum(wn * a * b) for b in dev]) for a in dev])
     return Estimate(jnp.stack([mean_x, mean_y, mean_theta]), cov, total / jnp.sum(w))

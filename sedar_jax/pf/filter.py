@@ -263,12 +263,13 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
     ) -> tuple[Array, Array, Array]:
         k_pick, k_inject, k_free, k_perm = jax.random.split(key, 4)
         picked = pose[resampler(k_pick, log_w, capacity)]
-        inject = jax.random.uniform(k_inject, (capacity,)) < inject_prob
-        picked = jax.lax.cond(
-            inject_prob > 0,
-            lambda: jnp.where(inject[:, None], sample_free_poses(k_free, fields, capacity), picked),
-            lambda: picked,
-        )
+
+        def inject_random_poses() -> Array:
+            inject = jax.random.uniform(k_inject, (capacity,)) < inject_prob
+            return jnp.where(inject[:, None], sample_free_poses(k_free, fields, capacity), picked)
+
+        # Drawn inside the branch: the usual update injects nothing and draws nothing.
+        picked = jax.lax.cond(inject_prob > 0, inject_random_poses, lambda: picked)
         if config.kld:
             picked = kld.shuffle(k_perm, picked)
             num_active = kld.adaptive_count(picked, params.pf_err, params.pf_z, config.min_particles)

@@ -6,6 +6,8 @@ at the top, largest y), exactly as map_server; see :mod:`sedar_jax.io.maps`.
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
 from jax import Array
 
@@ -17,9 +19,48 @@ def wrap_angle(angle: Array) -> Array:
     return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
+# Cody-Waite split of pi / 2 (the first two parts have few significant bits, so that
+# q * part is exact for |q| < 2**15) and minimax polynomials on [-pi / 4, pi / 4]
+# (Cephes sinf / cosf).
+_PIO2_PARTS = (1.5703125, 4.837512969970703125e-4, 7.54978995489188216e-8)
+_SIN_COEFFS = (-1.9515295891e-4, 8.3321608736e-3, -1.6666654611e-1)
+_COS_COEFFS = (2.443315711809948e-5, -1.388731625493765e-3, 4.166664568298827e-2)
+
+
+def sincos(angle: Array) -> tuple[Array, Array]:
+    """(sin, cos) of float32 angles (rad), within 1e-7 of the exact values for
+    |angle| < 1e5 (XLA's own: 3e-8); finite but inaccurate beyond (where float32
+    resolves an angle to no better than 0.008 rad anyway), NaN for NaN or inf.
+
+    Pure arithmetic, so XLA CPU vectorises it: about 4x faster than ``jnp.sin`` plus
+    ``jnp.cos``, which run one element at a time there; per-particle trigonometry was
+    a fifth of a filter update.
+    """
+    angle = jnp.asarray(angle, jnp.float32)
+    quadrant = jnp.round(angle * jnp.float32(2.0 / math.pi))
+    r = angle
+    for part in _PIO2_PARTS:
+        r = r - quadrant * jnp.float32(part)
+    # |r| <= pi / 4 whenever the reduction is exact; the clip keeps huge angles finite.
+    r = jnp.clip(r, -1.0, 1.0)
+    r2 = r * r
+    sin_poly = jnp.float32(_SIN_COEFFS[0])
+    cos_poly = jnp.float32(_COS_COEFFS[0])
+    for a, b in zip(_SIN_COEFFS[1:], _COS_COEFFS[1:], strict=True):
+        sin_poly = sin_poly * r2 + jnp.float32(a)
+        cos_poly = cos_poly * r2 + jnp.float32(b)
+    sin_r = r + r * r2 * sin_poly
+    cos_r = 1.0 - 0.5 * r2 + r2 * r2 * cos_poly
+    q = quadrant.astype(jnp.int32) & 3
+    odd = (q & 1) == 1
+    sin = jnp.where(odd, cos_r, sin_r)
+    cos = jnp.where(odd, sin_r, cos_r)
+    return jnp.where(q >= 2, -sin, sin), jnp.where((q == 1) | (q == 2), -cos, cos)
+
+
 def compose(pose: Array, delta: Array) -> Array:
     """pose (+) delta: apply ``delta`` (expressed in ``pose``'s frame) to ``pose``."""
-    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    s, c = sincos(pose[2])
     return jnp.stack(
         [
             pose[0] + c * delta[0] - s * delta[1],

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from sedar_jax.fields import FAR_M, MapFields
-from sedar_jax.pf.geometry import lookup, world_to_cell, wrap_angle
+from sedar_jax.pf.geometry import lookup, sincos, world_to_cell, wrap_angle
 
 
 def _fold_rotation(rot: Array) -> Array:
@@ -56,11 +56,11 @@ def sample_differential(noise: Array, pose: Array, delta: Array, alphas: Array) 
     rot1_hat = wrap_angle(rot1 - std_rot1 * n[0])
     trans_hat = trans - std_trans * n[1]
     rot2_hat = wrap_angle(rot2 - std_rot2 * n[2])
-    heading = pose[2] + rot1_hat
+    sin_heading, cos_heading = sincos(pose[2] + rot1_hat)
     return jnp.stack(
         [
-            pose[0] + trans_hat * jnp.cos(heading),
-            pose[1] + trans_hat * jnp.sin(heading),
+            pose[0] + trans_hat * cos_heading,
+            pose[1] + trans_hat * sin_heading,
             wrap_angle(pose[2] + rot1_hat + rot2_hat),
         ]
     )
@@ -82,7 +82,7 @@ def sample_omni(noise: Array, pose: Array, delta: Array, alphas: Array) -> Array
     trans_hat = trans + std_trans * n[0]
     rot_hat = rot + std_rot * n[1]
     strafe_hat = std_strafe * n[2]
-    cb, sb = jnp.cos(bearing), jnp.sin(bearing)
+    sb, cb = sincos(bearing)
     return jnp.stack(
         [
             pose[0] + trans_hat * cb + strafe_hat * sb,

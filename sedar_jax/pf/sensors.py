@@ -26,6 +26,7 @@ Beams combine as a product (sum of logs) by default; ``amcl-cubes`` copies AMCL'
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -35,7 +36,7 @@ from jax import Array
 
 from sedar_jax.config import FilterConfig, FilterParams
 from sedar_jax.fields import MapFields
-from sedar_jax.pf.geometry import compose, map_frame_to_cell, world_to_map_frame
+from sedar_jax.pf.geometry import sincos, world_to_map_frame
 
 RANGE_MODES = ("amcl", "range-label", "range-combined")
 
@@ -102,10 +103,14 @@ class BeamTables(NamedTuple):
         score: f32[layers, H * W] score of a beam ending in each cell (flat image order).
         outside: f32[layers] score of a beam ending off the map or missing (distance =
             the cap ``laser_likelihood_max_dist``).
+        padded: f32[layers, (H + 2) * (W + 2)] ``score`` framed by one cell of
+            ``outside`` on every side (flat image order): a range endpoint clipped into
+            the frame needs no inside-the-map test (:func:`padded_cell_index`).
     """
 
     score: Array
     outside: Array
+    padded: Array
 
 
 def _mixture(distance: Array, sigma: Array, params: FilterParams) -> Array:
@@ -130,7 +135,22 @@ def beam_tables(fields: MapFields, params: FilterParams, config: FilterConfig) -
             p_lbl = params.w_occ * p_occ + params.w_lbl * p_lbl
         p = jnp.concatenate([p_lbl, p_occ], axis=0)
     score = jnp.log(p) if config.beam_aggregation == "product" else p * p * p
-    return BeamTables(score[:, :-1], score[:, -1])
+    cells, outside = score[:, :-1], score[:, -1]
+    height, width = fields.occ_dist.shape
+    framed = jnp.broadcast_to(outside[:, None, None], (score.shape[0], height + 2, width + 2))
+    framed = framed.at[:, 1:-1, 1:-1].set(cells.reshape(-1, height, width))
+    return BeamTables(cells, outside, framed.reshape(score.shape[0], -1))
+
+
+def padded_cell_index(fields: MapFields, u: Array, v: Array) -> Array:
+    """i32 flat index into :attr:`BeamTables.padded` of the cell holding map-frame point
+    (u, v) (cells from the lower-left corner): the cell itself when it is on the map, a
+    frame cell (scoring ``outside``) when not. The same cell as
+    :func:`~sedar_jax.pf.geometry.map_frame_to_cell` wherever that one is inside."""
+    height, width = fields.occ_dist.shape
+    col = jnp.clip(jnp.floor(u), -1.0, width).astype(jnp.int32) + 1
+    row = height - jnp.clip(jnp.floor(v), -1.0, height).astype(jnp.int32)
+    return row * (width + 2) + col
 
 
 def _gather_scores(tables: BeamTables, layer: Array, flat_index: Array, inside: Array) -> Array:
@@ -142,17 +162,27 @@ def _gather_scores(tables: BeamTables, layer: Array, flat_index: Array, inside: 
 
 def _sensor_frames(
     fields: MapFields, params: FilterParams, poses: Array
-) -> tuple[Array, Array, Array, Array]:
+) -> tuple[Array, Array, Array, Array, Array]:
     """Per particle: sensor position (u0, v0) in cells from the map's lower-left corner
-    and the cos/sin of its heading in the map frame, each f32[N], materialised."""
+    and the cos/sin of its heading in the map frame, each f32[N], materialised; and
+    that heading (rad, not wrapped), f32[N]."""
     from sedar_jax.pf.raycast import materialise
 
-    sensor = jax.vmap(compose, in_axes=(0, None))(poses, params.sensor_offset)
-    u0, v0 = world_to_map_frame(fields, sensor[:, 0], sensor[:, 1])
-    heading = sensor[:, 2] - fields.origin[2]
+    sin_p, cos_p = sincos(poses[:, 2])
+    offset = params.sensor_offset
+    x = poses[:, 0] + cos_p * offset[0] - sin_p * offset[1]
+    y = poses[:, 1] + sin_p * offset[0] + cos_p * offset[1]
+    u0, v0 = world_to_map_frame(fields, x, y)
+    # The map-frame heading differs from the particle's by a constant: its trig by the
+    # angle-sum identity, from the particle's.
+    turn = offset[2] - fields.origin[2]
+    sin_t, cos_t = sincos(turn)
+    c = cos_p * cos_t - sin_p * sin_t
+    s = sin_p * cos_t + cos_p * sin_t
     # Computed once into memory: otherwise XLA CPU recomputes the particle's trig in
     # every beam that uses it (see raycast.materialise).
-    return materialise(u0, v0, jnp.cos(heading), jnp.sin(heading))
+    u0, v0, c, s = materialise(u0, v0, c, s)
+    return u0, v0, c, s, poses[:, 2] + turn
 
 
 def _beam_grid(c: Array, s: Array, scan: Scan) -> tuple[Array, Array]:
@@ -175,13 +205,7 @@ def range_log_likelihoods(
     particles ``poses`` f32[N, 3]: f32[N] log likelihoods (before tempering)."""
     has_range = jnp.isfinite(scan.range) & (scan.range < params.range_max) & (scan.range >= 0)
     r_cells = jnp.where(has_range, scan.range, 0.0) / fields.resolution
-    u0, v0, c, s = _sensor_frames(fields, params, poses)
-    du, dv = _beam_grid(c, s, scan)
-    row, col, inside = map_frame_to_cell(
-        fields, u0[:, None] + r_cells[None, :] * du, v0[:, None] + r_cells[None, :] * dv
-    )
-    height, width = fields.occ_dist.shape
-    flat = jnp.clip(row, 0, height - 1) * width + jnp.clip(col, 0, width - 1)
+    u0, v0, c, s, _ = _sensor_frames(fields, params, poses)
     if config.mode == "amcl":
         layer, valid = jnp.zeros_like(scan.label), has_range
     else:
@@ -189,10 +213,62 @@ def range_log_likelihoods(
         num_slots = fields.label_dist.shape[0]
         layer = jnp.where(has_label, slot, num_slots)
         valid = has_range & has_label if config.mode == "range-label" else has_range
-    score = _gather_scores(tables, layer[None, :], flat, inside)
-    if config.beam_skip:
+    num_framed = tables.padded.shape[1]
+
+    def endpoint_cells(u0: Array, v0: Array, c: Array, s: Array) -> Array:
+        du, dv = _beam_grid(c, s, scan)
+        u, v = u0[:, None] + r_cells[None, :] * du, v0[:, None] + r_cells[None, :] * dv
+        return padded_cell_index(fields, u, v)
+
+    def beam_scores(u0: Array, v0: Array, c: Array, s: Array) -> Array:
+        """f32[n, K] scores of n particles' beams."""
+        flat = _computed_apart(endpoint_cells, u0, v0, c, s)
+        return tables.padded.reshape(-1)[layer[None, :] * num_framed + flat]
+
+    if config.beam_skip:  # needs every particle's scores at once
+        score = beam_scores(u0, v0, c, s)
         valid = valid & beams_to_keep(score, valid, params, config)
-    return aggregate_scores(score, valid[None, :], config.beam_aggregation)
+        return aggregate_scores(score, valid[None, :], config.beam_aggregation)
+
+    def log_likelihood(u0: Array, v0: Array, c: Array, s: Array) -> Array:
+        return aggregate_scores(beam_scores(u0, v0, c, s), valid[None, :], config.beam_aggregation)
+
+    return _in_particle_chunks(log_likelihood, (u0, v0, c, s), scan.label.shape[0])
+
+
+def _on_cpu() -> bool:
+    return jax.default_backend() == "cpu"
+
+
+def _computed_apart(fn: Callable[..., Array], *args: Array) -> Array:
+    """``fn(*args)``, computed into memory before its consumers run (on CPU).
+
+    XLA CPU fuses index arithmetic into the gather that consumes it, and that fused
+    loop runs one element at a time: the beam endpoints' arithmetic then costs twice
+    what it does vectorised on its own. A conditional is a fusion boundary XLA keeps;
+    both branches are ``fn``, so the predicate does not matter.
+    """
+    if not _on_cpu():
+        return fn(*args)
+    return jax.lax.cond(jnp.isfinite(args[0][0]), fn, fn, *args)
+
+
+#: Beams per particle chunk on CPU: the chunk's endpoint cells (4 bytes each) stay in
+#: cache between being computed and being gathered.
+CHUNK_BEAMS = 1 << 19
+
+
+def _in_particle_chunks(fn: Callable[..., Array], per_particle: tuple[Array, ...], num_beams: int) -> Array:
+    """f32[N]: ``fn`` (f32[n] arrays -> f32[n]) over chunks of about ``CHUNK_BEAMS /
+    num_beams`` particles in turn (CPU; one call elsewhere). The same values as one
+    call: each particle's beams are summed in the same order."""
+    num = per_particle[0].shape[0]
+    num_chunks = -(-num * num_beams // CHUNK_BEAMS)
+    if num_chunks <= 1 or not _on_cpu():
+        return fn(*per_particle)
+    size = -(-num // num_chunks)
+    padded = tuple(jnp.pad(a, (0, num_chunks * size - num)).reshape(num_chunks, size) for a in per_particle)
+    return jax.lax.map(lambda chunk: fn(*chunk), padded).reshape(-1)[:num]
 
 
 def beams_to_keep(score: Array, valid: Array, params: FilterParams, config: FilterConfig) -> Array:
@@ -231,7 +307,7 @@ def rays_log_likelihoods(
     """
     from sedar_jax.pf.raycast import cast_rays, default_stages, heading_bins
 
-    u0p, v0p, c, s = _sensor_frames(fields, params, poses)
+    u0p, v0p, c, s, heading = _sensor_frames(fields, params, poses)
     du, dv = _beam_grid(c, s, scan)
     u0 = jnp.broadcast_to(u0p[:, None], du.shape)
     v0 = jnp.broadcast_to(v0p[:, None], du.shape)
@@ -242,7 +318,7 @@ def rays_log_likelihoods(
 
         if fields.ray_lut is None:
             raise ValueError('ray_method="lut" needs MapFields.ray_lut: see sedar_jax.pf.ray_lut')
-        angle = jnp.arctan2(s, c)[:, None] + jnp.arctan2(scan.sin_bearing, scan.cos_bearing)[None, :]
+        angle = heading[:, None] + jnp.arctan2(scan.sin_bearing, scan.cos_bearing)[None, :]
         flat, hit = lookup_rays(fields.ray_lut, u0, v0, angle, max_cells)
         score = _gather_scores(tables, slot[None, :], flat, hit)
         return aggregate_scores(score, has_label[None, :], config.beam_aggregation), jnp.int32(0)
@@ -253,8 +329,7 @@ def rays_log_likelihoods(
                 'ray_method="directional" needs MapFields.ray_dir: build_fields(..., ray_bins=32)'
             )
         table = fields.ray_dir
-        # heading bins from angles (one atan2 per particle and one per beam, not per ray)
-        heading = jnp.arctan2(s, c)
+        # heading bins from angles (one atan2 per beam, not per ray)
         angle = heading[:, None] + jnp.arctan2(scan.sin_bearing, scan.cos_bearing)[None, :]
         ray_bin = heading_bins(angle.reshape(-1), table.shape[-1])
     hits = cast_rays(

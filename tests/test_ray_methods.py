@@ -20,7 +20,7 @@ import tiny_maps
 from oracle import dda, oracle_fields
 
 from sedar_jax.fields import DIR_SCALE, DIR_STOP, build_fields, directional_clearance
-from sedar_jax.pf.ray_lut import bin_centres, build_first_hit_table, lookup_rays
+from sedar_jax.pf.ray_lut import bin_centres, build_first_hit_table, lookup_particle_rays, lookup_rays
 from sedar_jax.pf.raycast import cast_rays, default_stages
 
 NUM_RAYS = 4000
@@ -196,6 +196,38 @@ def test_lut_approximates_any_ray(name: str) -> None:
     labels = semantic_map.labels.reshape(-1)
     assert np.mean(apart[both] <= 2) >= 0.95, np.bincount(np.minimum(apart[both], 9))
     assert np.mean(labels[flat[both]] == labels[cell[both]]) >= 0.9
+
+
+@pytest.mark.parametrize("name", sorted(MAPS))
+def test_lut_per_particle_lookup_equals_the_per_ray_one(name: str) -> None:
+    """The filter's lookup (origin cell once per particle, K bearings) gives exactly the
+    per-ray lookup's answers, origins off the map and short range caps included."""
+    semantic_map, _, table, _ = _lut_for(name, 128)
+    stop = oracle_fields(semantic_map).stop
+    u0, v0, _, _, heading = _rays(stop, 5)
+    u0[:40] = -3.0  # off the map: never a hit
+    bearing = np.linspace(-1.0, 1.0, 24)
+    angle = (heading[:, None] + bearing[None, :]).astype(np.float32)
+    for max_cells in (5.0, 1e9):
+        per_ray = jax.jit(lookup_rays)(
+            jnp.asarray(table),
+            jnp.asarray(np.broadcast_to(u0[:, None], angle.shape)),
+            jnp.asarray(np.broadcast_to(v0[:, None], angle.shape)),
+            jnp.asarray(angle),
+            jnp.float32(max_cells),
+        )
+        per_particle = jax.jit(lookup_particle_rays)(
+            jnp.asarray(table),
+            jnp.asarray(u0),
+            jnp.asarray(v0),
+            jnp.asarray(heading, jnp.float32),
+            jnp.asarray(bearing, jnp.float32),
+            jnp.float32(max_cells),
+        )
+        hit = np.asarray(per_ray[1])
+        assert hit.any() and not hit[:40].any()
+        np.testing.assert_array_equal(np.asarray(per_particle[1]), hit)
+        np.testing.assert_array_equal(np.asarray(per_particle[0])[hit], np.asarray(per_ray[0])[hit])
 
 
 def test_a_table_too_large_falls_back_to_the_exact_method(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -256,7 +256,7 @@ def test_rays_have_no_length_limit_unless_one_is_set() -> None:
 def test_particle_chunks_give_the_same_likelihoods(mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """On CPU the range modes score particles in chunks; 64 particles in chunks of 5
     (the last one padded) must give exactly the values of one chunk, and the oracle's."""
-    from sedar_jax.pf import sensors
+    from sedar_jax.pf import fusion
 
     poses = random_particles(5)
     label, range_ = random_scan(5)
@@ -268,7 +268,7 @@ def test_particle_chunks_give_the_same_likelihoods(mode: str, monkeypatch: pytes
         return np.asarray(engine_log_likelihoods(FIELDS, PARAMS, jnp.asarray(poses), scan, config)[0])
 
     whole = run()
-    monkeypatch.setattr(sensors, "CHUNK_BEAMS", 5 * NUM_BEAMS)
+    monkeypatch.setattr(fusion, "CHUNK_BEAMS", 5 * NUM_BEAMS)
     chunked = run()
     np.testing.assert_array_equal(chunked, whole)
     expected, _ = log_likelihoods(MAP, OF, SETUP, mode, "product", poses, BEARING, label, range_)

@@ -32,9 +32,9 @@ from sedar_jax.config import FilterConfig, FilterParams
 from sedar_jax.fields import MapFields
 from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
+from sedar_jax.pf.fusion import materialise
 from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
 from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path
-from sedar_jax.pf.raycast import materialise
 from sedar_jax.pf.resample import RESAMPLERS, adaptive_exponent, effective_sample_size, normalise_log_weights
 from sedar_jax.pf.sensors import BeamTables, Scan, beam_indices, beam_tables, count_terms, log_likelihoods
 

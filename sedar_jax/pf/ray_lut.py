@@ -167,6 +167,49 @@ def lookup_rays(
     return flat, hit
 
 
+def lookup_particle_rays(
+    table: Array,
+    u0: Array,
+    v0: Array,
+    heading: Array,
+    bearing: Array,
+    max_cells: Array,
+) -> tuple[Array, Array]:
+    """:func:`lookup_rays` for the K rays of each of n particles (a scan's beams):
+    the same answers, with the origin cell worked out once per particle. (Computing
+    the table index apart, or in particle chunks, as the range modes do, measured
+    slower here: the table gather misses the cache either way.)
+
+    Args:
+        table: u16[H, W, B].
+        u0, v0: f32[n] sensor positions in cells from the map's lower-left corner.
+        heading: f32[n] map-frame sensor headings (rad).
+        bearing: f32[K] beam bearings (rad, sensor frame).
+        max_cells: f32[].
+
+    Returns:
+        (i32[n, K] flat hit cells, bool[n, K] hit).
+    """
+    height, width, num_bins = table.shape
+    fu, fv = jnp.floor(u0), jnp.floor(v0)
+    col = fu.astype(jnp.int32)
+    row = (height - 1) - fv.astype(jnp.int32)
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    cell = jnp.clip(row, 0, height - 1) * width + jnp.clip(col, 0, width - 1)
+
+    b = heading_bins(heading[:, None] + bearing[None, :], num_bins)
+    code = table.reshape(-1)[cell[:, None] * num_bins + b].astype(jnp.int32)
+    t = code.astype(jnp.float32) * (1.0 / table_scale(height, width))
+    centre = bin_centres(num_bins)
+    cu = fu[:, None] + 0.5 + t * jnp.asarray(np.cos(centre), jnp.float32)[b]
+    cv = fv[:, None] + 0.5 + t * jnp.asarray(np.sin(centre), jnp.float32)[b]
+    hit_col = jnp.floor(cu).astype(jnp.int32)
+    hit_row = (height - 1) - jnp.floor(cv).astype(jnp.int32)
+    flat = jnp.clip(hit_row, 0, height - 1) * width + jnp.clip(hit_col, 0, width - 1)
+    hit = inside[:, None] & (code != LUT_MISS) & (t <= max_cells)
+    return flat, hit
+
+
 _CACHE: dict[tuple[str, int], np.ndarray] = {}
 _CACHE_SIZE = 2
 

@@ -28,6 +28,7 @@ from jax import Array
 from sedar_jax.fields import DIR_SCALE as _DIR_SCALE
 from sedar_jax.fields import DIR_STOP as _DIR_STOP
 from sedar_jax.fields import MapFields
+from sedar_jax.pf.fusion import materialise
 
 _BOUNDARY_NUDGE = 1e-3  # cells: step just past a boundary so the next cell is entered
 
@@ -78,8 +79,9 @@ def heading_bins(angle: Array, num_bins: int) -> Array:
     """i32[R] heading bin of map-frame angles (rad, any range): bin b covers
     [-pi + b w, -pi + (b + 1) w), w = 2 pi / B (the table's wedges are padded for
     float32 rounding)."""
-    wrapped = (angle + math.pi) % (2.0 * math.pi)
-    b = jnp.floor(wrapped * (num_bins / (2.0 * math.pi))).astype(jnp.int32)
+    # Turns rather than a float remainder: XLA CPU runs fmod one element at a time.
+    turns = (angle + math.pi) * (1.0 / (2.0 * math.pi))
+    b = jnp.floor((turns - jnp.floor(turns)) * num_bins).astype(jnp.int32)
     return jnp.clip(b, 0, num_bins - 1)
 
 
@@ -149,20 +151,6 @@ def _march(
         return jnp.where(finished, t, t + jnp.maximum(clearance, boundary_step))
 
     return jax.lax.fori_loop(0, num_steps, step, t)
-
-
-def materialise(*arrays: Array) -> tuple[Array, ...]:
-    """The same f32[R] arrays, computed once into memory.
-
-    Otherwise XLA CPU fuses their producers (the rays' cos/sin of each particle's
-    heading) into every consumer and recomputes them per ray and per use, which cost
-    more than the march itself; ``optimization_barrier`` is expanded before fusion on
-    CPU. A dot with the identity is never fused with its operand's producers, and is
-    exact for finite values (x * 1 + y * 0).
-    """
-    stacked = jnp.stack(arrays, axis=1)
-    out = jnp.dot(stacked, jnp.eye(len(arrays), dtype=stacked.dtype), precision="highest")
-    return tuple(out[:, i] for i in range(len(arrays)))
 
 
 def _compact(mask: Array, size: int) -> Array:

@@ -26,16 +26,15 @@ Beams combine as a product (sum of logs) by default; ``amcl-cubes`` copies AMCL'
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
 from sedar_jax.config import FilterConfig, FilterParams
 from sedar_jax.fields import MapFields
+from sedar_jax.pf.fusion import computed_apart, in_particle_chunks, materialise
 from sedar_jax.pf.geometry import sincos, world_to_map_frame
 
 RANGE_MODES = ("amcl", "range-label", "range-combined")
@@ -166,8 +165,6 @@ def _sensor_frames(
     """Per particle: sensor position (u0, v0) in cells from the map's lower-left corner
     and the cos/sin of its heading in the map frame, each f32[N], materialised; and
     that heading (rad, not wrapped), f32[N]."""
-    from sedar_jax.pf.raycast import materialise
-
     sin_p, cos_p = sincos(poses[:, 2])
     offset = params.sensor_offset
     x = poses[:, 0] + cos_p * offset[0] - sin_p * offset[1]
@@ -222,7 +219,7 @@ def range_log_likelihoods(
 
     def beam_scores(u0: Array, v0: Array, c: Array, s: Array) -> Array:
         """f32[n, K] scores of n particles' beams."""
-        flat = _computed_apart(endpoint_cells, u0, v0, c, s)
+        flat = computed_apart(endpoint_cells, u0, v0, c, s)
         return tables.padded.reshape(-1)[layer[None, :] * num_framed + flat]
 
     if config.beam_skip:  # needs every particle's scores at once
@@ -233,42 +230,7 @@ def range_log_likelihoods(
     def log_likelihood(u0: Array, v0: Array, c: Array, s: Array) -> Array:
         return aggregate_scores(beam_scores(u0, v0, c, s), valid[None, :], config.beam_aggregation)
 
-    return _in_particle_chunks(log_likelihood, (u0, v0, c, s), scan.label.shape[0])
-
-
-def _on_cpu() -> bool:
-    return jax.default_backend() == "cpu"
-
-
-def _computed_apart(fn: Callable[..., Array], *args: Array) -> Array:
-    """``fn(*args)``, computed into memory before its consumers run (on CPU).
-
-    XLA CPU fuses index arithmetic into the gather that consumes it, and that fused
-    loop runs one element at a time: the beam endpoints' arithmetic then costs twice
-    what it does vectorised on its own. A conditional is a fusion boundary XLA keeps;
-    both branches are ``fn``, so the predicate does not matter.
-    """
-    if not _on_cpu():
-        return fn(*args)
-    return jax.lax.cond(jnp.isfinite(args[0][0]), fn, fn, *args)
-
-
-#: Beams per particle chunk on CPU: the chunk's endpoint cells (4 bytes each) stay in
-#: cache between being computed and being gathered.
-CHUNK_BEAMS = 1 << 19
-
-
-def _in_particle_chunks(fn: Callable[..., Array], per_particle: tuple[Array, ...], num_beams: int) -> Array:
-    """f32[N]: ``fn`` (f32[n] arrays -> f32[n]) over chunks of about ``CHUNK_BEAMS /
-    num_beams`` particles in turn (CPU; one call elsewhere). The same values as one
-    call: each particle's beams are summed in the same order."""
-    num = per_particle[0].shape[0]
-    num_chunks = -(-num * num_beams // CHUNK_BEAMS)
-    if num_chunks <= 1 or not _on_cpu():
-        return fn(*per_particle)
-    size = -(-num // num_chunks)
-    padded = tuple(jnp.pad(a, (0, num_chunks * size - num)).reshape(num_chunks, size) for a in per_particle)
-    return jax.lax.map(lambda chunk: fn(*chunk), padded).reshape(-1)[:num]
+    return in_particle_chunks(log_likelihood, (u0, v0, c, s), scan.label.shape[0])
 
 
 def beams_to_keep(score: Array, valid: Array, params: FilterParams, config: FilterConfig) -> Array:
@@ -308,20 +270,20 @@ def rays_log_likelihoods(
     from sedar_jax.pf.raycast import cast_rays, default_stages, heading_bins
 
     u0p, v0p, c, s, heading = _sensor_frames(fields, params, poses)
-    du, dv = _beam_grid(c, s, scan)
-    u0 = jnp.broadcast_to(u0p[:, None], du.shape)
-    v0 = jnp.broadcast_to(v0p[:, None], du.shape)
     slot, has_label = _label_slots(fields, scan)
     max_cells = params.ray_max_range / fields.resolution
     if config.ray_method == "lut":
-        from sedar_jax.pf.ray_lut import lookup_rays
+        from sedar_jax.pf.ray_lut import lookup_particle_rays
 
         if fields.ray_lut is None:
             raise ValueError('ray_method="lut" needs MapFields.ray_lut: see sedar_jax.pf.ray_lut')
-        angle = heading[:, None] + jnp.arctan2(scan.sin_bearing, scan.cos_bearing)[None, :]
-        flat, hit = lookup_rays(fields.ray_lut, u0, v0, angle, max_cells)
+        bearing = jnp.arctan2(scan.sin_bearing, scan.cos_bearing)
+        flat, hit = lookup_particle_rays(fields.ray_lut, u0p, v0p, heading, bearing, max_cells)
         score = _gather_scores(tables, slot[None, :], flat, hit)
         return aggregate_scores(score, has_label[None, :], config.beam_aggregation), jnp.int32(0)
+    du, dv = _beam_grid(c, s, scan)
+    u0 = jnp.broadcast_to(u0p[:, None], du.shape)
+    v0 = jnp.broadcast_to(v0p[:, None], du.shape)
     table = ray_bin = None
     if config.ray_method == "directional":
         if fields.ray_dir is None:

@@ -1,0 +1,74 @@
+"""Shaping XLA CPU's loops: what to compute once, apart, or in chunks.
+
+XLA fuses producers into their consumers. That is usually right, but on CPU three
+patterns cost more fused than apart, and the particle filter hits all three:
+
+* a per-particle value (the heading's cos/sin) fused into a per-ray consumer is
+  recomputed for every ray and every use (:func:`materialise`);
+* index arithmetic fused into the gather that consumes it runs one element at a time,
+  where on its own it is vectorised (:func:`computed_apart`);
+* a particles x beams intermediate that leaves the cache between being written and
+  being read (:func:`in_particle_chunks`).
+
+Off CPU the last two are plain calls.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+
+def materialise(*arrays: Array) -> tuple[Array, ...]:
+    """The same f32[R] arrays, computed once into memory.
+
+    Otherwise XLA CPU fuses their producers (the rays' cos/sin of each particle's
+    heading) into every consumer and recomputes them per ray and per use, which cost
+    more than the march itself; ``optimization_barrier`` is expanded before fusion on
+    CPU. A dot with the identity is never fused with its operand's producers, and is
+    exact for finite values (x * 1 + y * 0).
+    """
+    stacked = jnp.stack(arrays, axis=1)
+    out = jnp.dot(stacked, jnp.eye(len(arrays), dtype=stacked.dtype), precision="highest")
+    return tuple(out[:, i] for i in range(len(arrays)))
+
+
+def on_cpu() -> bool:
+    """Whether the default backend (the one jit compiles for) is XLA CPU."""
+    return jax.default_backend() == "cpu"
+
+
+def computed_apart(fn: Callable[..., Any], *args: Array) -> Any:
+    """``fn(*args)`` (an array or a tuple of them), computed into memory before its
+    consumers run (on CPU).
+
+    XLA CPU fuses index arithmetic into the gather that consumes it, and that fused
+    loop runs one element at a time: the beam endpoints' arithmetic then costs twice
+    what it does vectorised on its own. A conditional is a fusion boundary XLA keeps;
+    both branches are ``fn``, so the predicate does not matter.
+    """
+    if not on_cpu():
+        return fn(*args)
+    return jax.lax.cond(jnp.isfinite(args[0][0]), fn, fn, *args)
+
+
+#: Beams per particle chunk on CPU: the chunk's endpoint cells (4 bytes each) stay in
+#: cache between being computed and being gathered.
+CHUNK_BEAMS = 1 << 19
+
+
+def in_particle_chunks(fn: Callable[..., Array], per_particle: tuple[Array, ...], num_beams: int) -> Array:
+    """f32[N]: ``fn`` (f32[n] arrays -> f32[n]) over chunks of about ``CHUNK_BEAMS /
+    num_beams`` particles in turn (CPU; one call elsewhere). The same values as one
+    call: each particle's beams are summed in the same order."""
+    num = per_particle[0].shape[0]
+    num_chunks = -(-num * num_beams // CHUNK_BEAMS)
+    if num_chunks <= 1 or not on_cpu():
+        return fn(*per_particle)
+    size = -(-num // num_chunks)
+    padded = tuple(jnp.pad(a, (0, num_chunks * size - num)).reshape(num_chunks, size) for a in per_particle)
+    return jax.lax.map(lambda chunk: fn(*chunk), padded).reshape(-1)[:num]

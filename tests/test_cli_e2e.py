@@ -42,37 +42,16 @@ def write_outside_sequence(directory: Path) -> int:
     label = np.full((t, k), 1, np.uint8)
     rng = np.full((t, k), 2.0, np.float32)
     rng[:, ::3] = np.nan
-    np.savez(
-        directory / "sequence.npz",
-        stamp=stamp,
-        odom=odom,
-        bearing=bearing,
-        label=label,
-        range=rng,
-        range_max=np.float32(4.5),
-    )
+    np.savez(directory / "sequence.npz", stamp=stamp, odom=odom, bearing=bearing, label=label, range=rng,
+             range_max=np.float32(4.5))
     return t
 
 
 def test_outside_tool_sequence_runs(tmp_path: Path) -> None:
     t = write_outside_sequence(tmp_path / "seq")
     out = tmp_path / "est.tum"
-    code = main(
-        [
-            "localise",
-            str(tmp_path / "seq"),
-            "--mode",
-            "range-combined",
-            "--init",
-            "room",
-            "--init-pose",
-            "3,2,0",
-            *PARTICLES,
-            "--out",
-            str(out),
-            "--quiet",
-        ]
-    )
+    code = main(["localise", str(tmp_path / "seq"), "--mode", "range-combined", "--init", "room",
+                 "--init-pose", "3,2,0", *PARTICLES, "--out", str(out), "--quiet"])
     assert code == 0
     stamps, poses = read_tum(out)
     assert len(stamps) == t and np.all(np.isfinite(poses))
@@ -102,23 +81,8 @@ def test_evo_ape_agrees_with_sedar_evaluate(tmp_path: Path, capsys) -> None:
     seq_dir = tmp_path / "building"
     write_sequence_dir(simulate_sequence(generate_small_building(0), seed=7, num_frames=80), seq_dir)
     est = tmp_path / "est.tum"
-    assert (
-        main(
-            [
-                "localise",
-                str(seq_dir),
-                "--mode",
-                "range-label",
-                "--init",
-                "room",
-                *PARTICLES,
-                "--out",
-                str(est),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    assert main(["localise", str(seq_dir), "--mode", "range-label", "--init", "room", *PARTICLES,
+                 "--out", str(est), "--quiet"]) == 0
     capsys.readouterr()
     assert main(["evaluate", str(seq_dir / "groundtruth.tum"), str(est), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
@@ -127,20 +91,8 @@ def test_evo_ape_agrees_with_sedar_evaluate(tmp_path: Path, capsys) -> None:
     evo_ape = str(beside) if beside.exists() else shutil.which("evo_ape")
     assert evo_ape is not None, "evo is a development dependency"
     results = tmp_path / "evo.zip"
-    subprocess.run(
-        [
-            evo_ape,
-            "tum",
-            str(seq_dir / "groundtruth.tum"),
-            str(est),
-            "--align",
-            "--save_results",
-            str(results),
-            "--no_warnings",
-        ],
-        check=True,
-        capture_output=True,
-    )
+    subprocess.run([evo_ape, "tum", str(seq_dir / "groundtruth.tum"), str(est), "--align",
+                    "--save_results", str(results), "--no_warnings"], check=True, capture_output=True)
     import zipfile
 
     with zipfile.ZipFile(results) as archive:
@@ -160,25 +112,8 @@ def test_rays_ignores_ranges_bit_identically(corridor_dir: Path, tmp_path: Path)
     outs = []
     for directory in (corridor_dir, nan_dir):
         out = tmp_path / f"{directory.name}.tum"
-        assert (
-            main(
-                [
-                    "localise",
-                    str(directory),
-                    "--mode",
-                    "rays",
-                    "--init",
-                    "room",
-                    *PARTICLES,
-                    "--seed",
-                    "3",
-                    "--out",
-                    str(out),
-                    "--quiet",
-                ]
-            )
-            == 0
-        )
+        assert main(["localise", str(directory), "--mode", "rays", "--init", "room", *PARTICLES,
+                     "--seed", "3", "--out", str(out), "--quiet"]) == 0
         outs.append(out.read_bytes())
     assert outs[0] == outs[1]
     assert not np.any(np.isfinite(load_sequence(nan_dir).range))

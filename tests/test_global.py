@@ -25,15 +25,8 @@ from sedar_jax.sim.simulate import simulate_sequence
 
 SEEDS = tuple(range(10))
 FRAMES = 400  # 80 s at 5 Hz, about 120 filter updates
-SETTINGS = Settings(
-    min_particles=15000,
-    max_particles=50000,
-    alpha1=0.05,
-    alpha2=0.05,
-    alpha3=0.05,
-    alpha4=0.05,
-    likelihood_exponent=0.1,
-)
+SETTINGS = Settings(min_particles=15000, max_particles=50000, alpha1=0.05, alpha2=0.05, alpha3=0.05,
+                    alpha4=0.05, likelihood_exponent=0.1)
 # Measured on this configuration (docs/RESULTS.md): range-combined 8/10 converge with
 # the true labels, 2/10 with shuffled ones (the range half of the mixture still carries
 # geometry); rays 9/10 and 0/10.

@@ -256,7 +256,9 @@ def test_report_tables_and_plot(workdir: Path, local_rows: list[dict[str, str]],
     assert list((workdir / "local" / "plots").glob("*.png"))
 
 
-def test_two_forced_host_devices_shard_the_batch(workdir: Path, local_rows: list[dict[str, str]]) -> None:
+def test_two_forced_host_devices_shard_the_batch(
+    workdir: Path, local_rows: list[dict[str, str]]
+) -> None:
     code = (
         "import jax, sys; from pathlib import Path; from sedar_jax.sweep import load_spec, run_sweep;"
         "assert len(jax.devices()) == 2, jax.devices();"

@@ -22,16 +22,8 @@ MODES = ("amcl", "range-label", "range-combined", "rays")
 # Stated tracking errors (m). AMCL sees only side walls within 4.5 m of depth in a
 # straight corridor, so along the corridor it leans on odometry: a looser bound.
 MAX_RMSE = {"amcl": 0.35, "range-label": 0.25, "range-combined": 0.25, "rays": 0.3}
-SETTINGS = Settings(
-    max_particles=400,
-    min_particles=400,
-    alpha1=0.05,
-    alpha2=0.05,
-    alpha3=0.05,
-    alpha4=0.05,
-    likelihood_exponent=0.3,
-    update_min_d=0.1,
-)
+SETTINGS = Settings(max_particles=400, min_particles=400, alpha1=0.05, alpha2=0.05, alpha3=0.05,
+                    alpha4=0.05, likelihood_exponent=0.3, update_min_d=0.1)
 
 
 @pytest.fixture(scope="module")
@@ -70,10 +62,8 @@ def test_odometry_alone_drifts_more_than_the_filter(run: object) -> None:
     start = run.groundtruth[0] + np.array([0.7, 0.0, 0.0])
     frames = loc.frames(run.odom, run.label, run.range)
     errs = {}
-    arms = (
-        ("filter", loc.with_params(ghost_factor=0.0)),
-        ("odometry", loc.with_params(ghost_factor=0.0, likelihood_exponent=0.0)),
-    )
+    arms = (("filter", loc.with_params(ghost_factor=0.0)),
+            ("odometry", loc.with_params(ghost_factor=0.0, likelihood_exponent=0.0)))
     for name, params in arms:
         state = loc.init_pose(jax.random.key(1), start, std=(0.5, 0.2, 0.1))
         _, info = loc.run(jax.random.key(2), state, frames, params)

@@ -19,9 +19,9 @@ def wrap_angle(angle: Array) -> Array:
     return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
-# Cody-Waite split of pi / 2 (the first two parts have few significant bits, so that
-# q * part is exact for |q| < 2**15) and minimax polynomials on [-pi / 4, pi / 4]
-# (Cephes sinf / cosf).
+# Cody-Waite split of pi / 2 (Cephes sinf's split of pi / 4, doubled: the first parts
+# have few significant bits, so that quadrant * part is exact for the quadrants of
+# |angle| < 1e5) and minimax polynomials on [-pi / 4, pi / 4] (Cephes sinf / cosf).
 _PIO2_PARTS = (1.5703125, 4.837512969970703125e-4, 7.54978995489188216e-8)
 _SIN_COEFFS = (-1.9515295891e-4, 8.3321608736e-3, -1.6666654611e-1)
 _COS_COEFFS = (2.443315711809948e-5, -1.388731625493765e-3, 4.166664568298827e-2)

@@ -103,6 +103,8 @@ def test_sorted_search_equals_the_binary_search(num: int) -> None:
             (0.37 + np.arange(num)) / num,  # systematic
             (rng.uniform(size=num) + np.arange(num)) / num,  # stratified
             (np.zeros(num) + np.arange(num)) / num,  # offset 0: a query on every step
+            (0.61 + np.arange(3 * num + 1)) / (3 * num + 1),  # more samples than particles
+            (0.2 + np.arange(max(1, num // 2))) / max(1, num // 2),  # fewer
         ):
             q = jnp.asarray(queries, jnp.float32)
             merged = np.asarray(jax.jit(_search_sorted)(log_w, q))

@@ -177,7 +177,7 @@ def _sensor_frames(
     c = cos_p * cos_t - sin_p * sin_t
     s = sin_p * cos_t + cos_p * sin_t
     # Computed once into memory: otherwise XLA CPU recomputes the particle's trig in
-    # every beam that uses it (see raycast.materialise).
+    # every beam that uses it (see fusion.materialise).
     u0, v0, c, s = materialise(u0, v0, c, s)
     return u0, v0, c, s, poses[:, 2] + turn
 

@@ -28,7 +28,7 @@ from jax import Array
 from sedar_jax.fields import DIR_SCALE as _DIR_SCALE
 from sedar_jax.fields import DIR_STOP as _DIR_STOP
 from sedar_jax.fields import MapFields
-from sedar_jax.pf.fusion import materialise
+from sedar_jax.pf.fusion import computed_apart, materialise
 
 _BOUNDARY_NUDGE = 1e-3  # cells: step just past a boundary so the next cell is entered
 
@@ -98,20 +98,34 @@ def _probe(
 
     ``finished``: the ray stands on a stopping cell, is off the map or past
     ``max_cells``; ``hit``: on a stopping cell, on the map and within range.
+
+    The table index and the gather are computed apart (:func:`fusion.computed_apart`):
+    fused, XLA CPU runs the index arithmetic one element at a time, and a march step
+    over every ray cost 15 % more.
     """
     height, width = fields.ray_dist.shape
+    values = fields.ray_dist.reshape(-1) if table is None else table.reshape(-1)
+
+    def table_index(u: Array, v: Array) -> Array:
+        col = jnp.floor(u).astype(jnp.int32)
+        row = (height - 1) - jnp.floor(v).astype(jnp.int32)
+        inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+        cell = jnp.clip(row * width + col, 0, height * width - 1)
+        index = cell if table is None else cell * table.shape[-1] + ray_bin
+        return jnp.where(inside, index, -1)
+
+    index = computed_apart(table_index, u, v)
+    value = computed_apart(lambda i: values[jnp.maximum(i, 0)], index)
+    inside = index >= 0
     fu, fv = jnp.floor(u), jnp.floor(v)
-    col = fu.astype(jnp.int32)
     row = (height - 1) - fv.astype(jnp.int32)
-    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-    cell = jnp.clip(row * width + col, 0, height * width - 1)
+    cell = jnp.clip(row * width + fu.astype(jnp.int32), 0, height * width - 1)
     if table is None:
-        clearance = fields.ray_dist.reshape(-1)[cell]
+        clearance = value
         is_stop = clearance < 0.0
     else:
-        code = table.reshape(-1)[cell * table.shape[-1] + ray_bin]
-        is_stop = code == _DIR_STOP
-        clearance = code.astype(jnp.float32) * (1.0 / _DIR_SCALE)
+        is_stop = value == _DIR_STOP
+        clearance = value.astype(jnp.float32) * (1.0 / _DIR_SCALE)
     in_range = t <= max_cells
     finished = ~inside | is_stop | ~in_range
     return finished, inside & is_stop & in_range, clearance, fu, fv, cell

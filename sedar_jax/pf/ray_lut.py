@@ -148,13 +148,29 @@ def lookup_rays(
     Returns:
         (i32 flat index row * W + col of the hit cell, clipped; bool hit).
     """
-    height, width, num_bins = table.shape
+    origin = _origin_cells(table, u0, v0)
+    return _read_hits(table, origin, heading_bins(angle, table.shape[-1]), max_cells)
+
+
+def _origin_cells(table: Array, u0: Array, v0: Array) -> tuple[Array, Array, Array, Array]:
+    """(fu, fv, inside, cell) of ray origins (any shape): the floored map-frame
+    position, whether it is on the map and its flat cell index (clipped)."""
+    height, width, _ = table.shape
     fu, fv = jnp.floor(u0), jnp.floor(v0)
     col = fu.astype(jnp.int32)
     row = (height - 1) - fv.astype(jnp.int32)
     inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
     cell = jnp.clip(row, 0, height - 1) * width + jnp.clip(col, 0, width - 1)
-    b = heading_bins(angle, num_bins)
+    return fu, fv, inside, cell
+
+
+def _read_hits(
+    table: Array, origin: tuple[Array, Array, Array, Array], b: Array, max_cells: Array
+) -> tuple[Array, Array]:
+    """Decode the table entries of origins ``origin`` (:func:`_origin_cells`, any shape
+    broadcasting against the heading bins ``b``): (flat hit cell, hit)."""
+    height, width, num_bins = table.shape
+    fu, fv, inside, cell = origin
     code = table.reshape(-1)[cell * num_bins + b].astype(jnp.int32)
     t = code.astype(jnp.float32) * (1.0 / table_scale(height, width))
     centre = bin_centres(num_bins)
@@ -190,24 +206,9 @@ def lookup_particle_rays(
     Returns:
         (i32[n, K] flat hit cells, bool[n, K] hit).
     """
-    height, width, num_bins = table.shape
-    fu, fv = jnp.floor(u0), jnp.floor(v0)
-    col = fu.astype(jnp.int32)
-    row = (height - 1) - fv.astype(jnp.int32)
-    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-    cell = jnp.clip(row, 0, height - 1) * width + jnp.clip(col, 0, width - 1)
-
-    b = heading_bins(heading[:, None] + bearing[None, :], num_bins)
-    code = table.reshape(-1)[cell[:, None] * num_bins + b].astype(jnp.int32)
-    t = code.astype(jnp.float32) * (1.0 / table_scale(height, width))
-    centre = bin_centres(num_bins)
-    cu = fu[:, None] + 0.5 + t * jnp.asarray(np.cos(centre), jnp.float32)[b]
-    cv = fv[:, None] + 0.5 + t * jnp.asarray(np.sin(centre), jnp.float32)[b]
-    hit_col = jnp.floor(cu).astype(jnp.int32)
-    hit_row = (height - 1) - jnp.floor(cv).astype(jnp.int32)
-    flat = jnp.clip(hit_row, 0, height - 1) * width + jnp.clip(hit_col, 0, width - 1)
-    hit = inside[:, None] & (code != LUT_MISS) & (t <= max_cells)
-    return flat, hit
+    origin = tuple(a[:, None] for a in _origin_cells(table, u0, v0))
+    b = heading_bins(heading[:, None] + bearing[None, :], table.shape[-1])
+    return _read_hits(table, origin, b, max_cells)
 
 
 _CACHE: dict[tuple[str, int], np.ndarray] = {}

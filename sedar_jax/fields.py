@@ -45,6 +45,11 @@ class MapFields(NamedTuple):
         slot_of_id: i32[256] class id -> slot in ``label_dist`` (-1: id 0 or unnamed).
         door_dist: f32[H, W] metres to the nearest door cell, uncapped (FAR_M if none).
         passable: bool[H, W] free or door cells: the motion prior's free space.
+        ghost_cost: f32[(H + 2) * (W + 2)] metres of door distance the ghost prior
+            charges a particle in each cell: 0 on passable cells, ``door_dist``
+            elsewhere, in a frame of one cell of FAR_M (off the map counts as occupied
+            and far from any door), flat image order. One gather per point, indexed by
+            :func:`~sedar_jax.pf.geometry.padded_cell_index`.
         ray_dist: f32[H, W] smallest distance in cells from any point of a cell to any
             ray-stopping cell (wall, window, door or occupied); -1 on stopping cells.
             The sphere-tracing field.
@@ -67,6 +72,7 @@ class MapFields(NamedTuple):
     slot_of_id: np.ndarray
     door_dist: np.ndarray
     passable: np.ndarray
+    ghost_cost: np.ndarray
     ray_dist: np.ndarray
     free_cells: np.ndarray
     ray_dir: np.ndarray | None = None
@@ -83,6 +89,13 @@ class FieldsReport(NamedTuple):
     num_free_cells: int
     num_init_cells: int
     init_region: str
+
+
+def framed_ghost_cost(passable: np.ndarray, door_dist: np.ndarray) -> np.ndarray:
+    """:attr:`MapFields.ghost_cost` of bool[H, W] ``passable`` and f32[H, W] ``door_dist``."""
+    framed = np.full((passable.shape[0] + 2, passable.shape[1] + 2), FAR_M, np.float32)
+    framed[1:-1, 1:-1] = np.where(passable, 0.0, door_dist)
+    return framed.reshape(-1)
 
 
 def distance_to(mask: np.ndarray, resolution: float) -> np.ndarray:
@@ -192,6 +205,8 @@ def build_fields(
     else:
         region, region_name = interior_free_mask(semantic_map)
     rows, cols = np.nonzero(region)
+    passable = (semantic_map.occupancy == FREE) | door
+    door_dist = distance_to(door, res)
 
     fields = MapFields(
         resolution=np.float32(res),
@@ -201,8 +216,9 @@ def build_fields(
         label_present=present,
         label_prior=prior_arr,
         slot_of_id=slot_of_id,
-        door_dist=distance_to(door, res),
-        passable=(semantic_map.occupancy == FREE) | door,
+        door_dist=door_dist,
+        passable=passable,
+        ghost_cost=framed_ghost_cost(passable, door_dist),
         ray_dist=ray_dist.astype(np.float32),
         free_cells=np.stack([rows, cols], axis=1).astype(np.int32),
         ray_dir=directional_clearance(stop, ray_bins) if ray_bins > 0 else None,

@@ -1,4 +1,4 @@
-"""Pose algebra helpers: the vectorisable sin/cos and the framed beam-table index."""
+"""Pose algebra helpers: the vectorisable sin/cos and angle wrap, and the framed beam-table index."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import tiny_maps
 
 from sedar_jax.config import Settings, make_config, make_params
 from sedar_jax.fields import build_fields
-from sedar_jax.pf.geometry import map_frame_to_cell, sincos
+from sedar_jax.pf.geometry import map_frame_to_cell, sincos, wrap_angle
 from sedar_jax.pf.sensors import beam_tables, padded_cell_index
 
 
@@ -29,6 +29,24 @@ def test_sincos_matches_float64_trigonometry() -> None:
     assert np.all(np.isfinite(np.asarray(s))) and np.all(np.isfinite(np.asarray(c)))
     s, c = sincos(jnp.asarray([np.nan, np.inf], jnp.float32))
     assert np.all(np.isnan(np.asarray(s))) and np.all(np.isnan(np.asarray(c)))
+
+
+def test_wrap_angle_lands_in_half_open_interval_and_keeps_the_direction() -> None:
+    rng = np.random.default_rng(1)
+    pi32 = np.float32(np.pi)
+    edges = [pi32, -pi32, np.nextafter(pi32, 0), np.nextafter(-pi32, 0), 3 * pi32, -3 * pi32, 0.0, -0.0]
+    near_edges = [
+        np.nextafter(np.float32(k * np.pi), np.float32(side * np.inf))
+        for k in (-5, -3, -1, 1, 3, 5)
+        for side in (-1, 1)
+    ]
+    angle = np.concatenate([rng.uniform(-50, 50, 100_000), edges, near_edges]).astype(np.float32)
+    wrapped = np.asarray(jax.jit(wrap_angle)(jnp.asarray(angle)), np.float64)
+    assert np.all(wrapped >= -np.float32(np.pi)) and np.all(wrapped < np.float32(np.pi))
+    # the same direction: a whole number of turns away, up to float32 rounding
+    turns = (angle.astype(np.float64) - wrapped) / (2 * np.pi)
+    np.testing.assert_allclose(turns, np.round(turns), atol=1e-5)
+    assert np.isnan(float(wrap_angle(jnp.float32(np.nan))))
 
 
 def test_padded_cell_index_reads_the_cell_or_the_outside_score() -> None:

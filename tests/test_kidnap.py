@@ -1,7 +1,7 @@
 """Kidnapped robot: carried to another room mid-run (``simulate(..., kidnap_at=K)`` on
-the small building). With augmented-MCL recovery on, range-combined relocalises on most
-seeds within a stated number of frames; with recovery off it does not, so recovery is
-what does it. Rays too, with the injection capped. The full measurement (more seeds) is
+the small building). With augmented-MCL recovery on, range-combined relocalises on
+half of the seeds or more within a stated number of frames; with recovery off it does
+not, so recovery is what does it. Rays too, with the injection capped. The full measurement (more seeds) is
 ``bench/reliability.py kidnap``; the figures are in docs/RELIABILITY.md.
 
 Recovery values: alpha_slow = 0.001, alpha_fast = 0.5 (rays: and recovery_max_inject =
@@ -84,7 +84,10 @@ def test_range_combined_relocalises_with_recovery_only(sequences: list[Sequence]
     # Most runs track until the kidnapping (seed 2 has not converged by frame 60).
     assert sum(tracked for tracked, _ in off) >= 3, off
     recovered = [f for _, f in on if f is not None and f <= WITHIN_FRAMES]
-    assert len(recovered) >= 3, on  # most seeds
+    # bench/reliability.py kidnap, 24 seeds, 5000 particles: 11 of 24 relocalise within
+    # 180 frames (19 of 24 within 300), with this engine and with the one before the
+    # 16-bit motion noise (17 of 24 within 300) alike: half of these four seeds.
+    assert len(recovered) >= 2, on
     assert all(f is None for _, f in off), off  # nothing relocalises without recovery
 
 

@@ -32,9 +32,8 @@ from sedar_jax.config import FilterConfig, FilterParams
 from sedar_jax.fields import MapFields
 from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
-from sedar_jax.pf.fusion import materialise
 from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
-from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path
+from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path, motion_noise
 from sedar_jax.pf.resample import RESAMPLERS, adaptive_exponent, effective_sample_size, normalise_log_weights
 from sedar_jax.pf.sensors import BeamTables, Scan, beam_indices, beam_tables, count_terms, log_likelihoods
 
@@ -241,21 +240,19 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         key: Array, state: FilterState, delta: Array, fields: MapFields, params: FilterParams
     ) -> tuple[Array, Array]:
         # One draw for the whole cloud: per-particle key splitting costs more than the model.
-        # Drawn as three [N] rows and materialised: fused into the model, XLA CPU would
-        # recompute the generator's hash at every use of a draw (2.5x the cost).
         size = state.pose.shape[0]
-        noise = jnp.stack(materialise(*jax.random.normal(key, (3, size))), axis=1)
-        moved = jax.vmap(sample_motion, in_axes=(0, 0, None, None))(noise, state.pose, delta, params.alphas)
+        noise = motion_noise(key, size)
+        moved = jax.vmap(sample_motion, in_axes=((0, 0, 0), 0, None, None))(
+            noise, state.pose, delta, params.alphas
+        )
         if not config.use_ghost_prior:
             return moved, jnp.zeros(size)
         if config.ghost_along_path:
-            prior = jax.vmap(log_ghost_prior_path, in_axes=(None, 0, 0, None, None))(
+            prior = log_ghost_prior_path(
                 fields, state.pose, moved, params.ghost_factor, config.ghost_path_samples
             )
         else:
-            prior = jax.vmap(log_ghost_prior_at, in_axes=(None, 0, 0, None))(
-                fields, moved[:, 0], moved[:, 1], params.ghost_factor
-            )
+            prior = log_ghost_prior_at(fields, moved[:, 0], moved[:, 1], params.ghost_factor)
         return moved, prior
 
     def resample(

@@ -49,11 +49,12 @@ def computed_apart(fn: Callable[..., Any], *args: Array) -> Any:
     XLA CPU fuses index arithmetic into the gather that consumes it, and that fused
     loop runs one element at a time: the beam endpoints' arithmetic then costs twice
     what it does vectorised on its own. A conditional is a fusion boundary XLA keeps;
-    both branches are ``fn``, so the predicate does not matter.
+    both branches are ``fn``, so the predicate does not matter (it only has to depend
+    on data, or XLA folds the conditional away).
     """
     if not on_cpu():
         return fn(*args)
-    return jax.lax.cond(jnp.isfinite(args[0][0]), fn, fn, *args)
+    return jax.lax.cond(jnp.ravel(args[0])[0] != 0, fn, fn, *args)
 
 
 #: Beams per particle chunk on CPU: the chunk's endpoint cells (4 bytes each) stay in

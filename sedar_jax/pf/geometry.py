@@ -15,8 +15,18 @@ from sedar_jax.fields import MapFields
 
 
 def wrap_angle(angle: Array) -> Array:
-    """Angle(s) wrapped into [-pi, pi)."""
-    return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi
+    """Angle(s) wrapped into [-pi, pi).
+
+    A floor instead of ``%``: XLA CPU computes a float remainder one element at a
+    time (about 13 ns each), the floor vectorises. The two selects catch the angles
+    that the rounded division puts one turn off, just past either end.
+    """
+    two_pi = jnp.float32(2.0 * math.pi)
+    pi = jnp.float32(math.pi)
+    turns = jnp.floor((angle + pi) * jnp.float32(0.5 / math.pi))
+    wrapped = angle - two_pi * turns
+    wrapped = jnp.where(wrapped < -pi, wrapped + two_pi, wrapped)
+    return jnp.where(wrapped >= pi, wrapped - two_pi, wrapped)
 
 
 # Cody-Waite split of pi / 2 (Cephes sinf's split of pi / 4, doubled: the first parts
@@ -91,6 +101,18 @@ def world_to_cell(fields: MapFields, x: Array, y: Array) -> tuple[Array, Array, 
     """World (x, y) in metres -> (row, col, inside)."""
     u, v = world_to_map_frame(fields, x, y)
     return map_frame_to_cell(fields, u, v)
+
+
+def padded_cell_index(fields: MapFields, u: Array, v: Array) -> Array:
+    """i32 flat index into a framed table (:attr:`~sedar_jax.pf.sensors.BeamTables.padded`,
+    :attr:`~sedar_jax.fields.MapFields.ghost_cost`) of the cell holding map-frame point
+    (u, v) (cells from the lower-left corner): the cell itself when it is on the map, a
+    frame cell when not. The same cell as :func:`map_frame_to_cell` wherever that one
+    is inside."""
+    height, width = fields.occ_dist.shape
+    col = jnp.clip(jnp.floor(u), -1.0, width).astype(jnp.int32) + 1
+    row = height - jnp.clip(jnp.floor(v), -1.0, height).astype(jnp.int32)
+    return row * (width + 2) + col
 
 
 def lookup(grid: Array, row: Array, col: Array, inside: Array, outside_value: Array | float) -> Array:

@@ -18,12 +18,20 @@ occupancy prior.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jax import Array
 
-from sedar_jax.fields import FAR_M, MapFields
-from sedar_jax.pf.geometry import lookup, sincos, world_to_cell, wrap_angle
+from sedar_jax.fields import MapFields
+from sedar_jax.pf.fusion import computed_apart
+from sedar_jax.pf.geometry import padded_cell_index, sincos, world_to_map_frame, wrap_angle
+from sedar_jax.pf.noise import standard_normals
+
+
+def motion_noise(key: Array, num_particles: int) -> tuple[Array, Array, Array]:
+    """Three f32[num_particles] rows of standard-normal draws (rot1, trans, rot2 noise;
+    :func:`sedar_jax.pf.noise.standard_normals`)."""
+    draws = standard_normals(key, 3 * num_particles)
+    return draws[:num_particles], draws[num_particles : 2 * num_particles], draws[2 * num_particles :]
 
 
 def _fold_rotation(rot: Array) -> Array:
@@ -31,11 +39,14 @@ def _fold_rotation(rot: Array) -> Array:
     return jnp.minimum(jnp.abs(wrap_angle(rot)), jnp.abs(wrap_angle(rot - jnp.pi)))
 
 
-def sample_differential(noise: Array, pose: Array, delta: Array, alphas: Array) -> Array:
+def sample_differential(
+    noise: Array | tuple[Array, Array, Array], pose: Array, delta: Array, alphas: Array
+) -> Array:
     """One sample of the differential-drive odometry model.
 
     Args:
-        noise: f32[3] standard-normal draws (rot1, trans, rot2) for this particle.
+        noise: three standard-normal draws (rot1, trans, rot2) for this particle: f32[3]
+            or a 3-tuple of f32[] (the filter maps over three [N] rows).
         pose: f32[3] particle pose before the motion (map frame).
         delta: f32[3] motion (dx, dy, dtheta) in the base frame at the previous update.
         alphas: f32[5] alpha1..alpha5 (alpha5 unused here).
@@ -66,7 +77,7 @@ def sample_differential(noise: Array, pose: Array, delta: Array, alphas: Array) 
     )
 
 
-def sample_omni(noise: Array, pose: Array, delta: Array, alphas: Array) -> Array:
+def sample_omni(noise: Array | tuple[Array, Array, Array], pose: Array, delta: Array, alphas: Array) -> Array:
     """One sample of nav2's omnidirectional odometry model (alpha5: strafe noise).
 
     Args and returns as :func:`sample_differential`.
@@ -96,28 +107,36 @@ MOTION_MODELS = {"differential": sample_differential, "omni": sample_omni}
 
 
 def log_ghost_prior_at(fields: MapFields, x: Array, y: Array, ghost_factor: Array) -> Array:
-    """Log ghost prior of a position: 0 on passable cells, -eps_g * d_door elsewhere.
+    """Log ghost prior of positions (x, y: metres, any shape): 0 on passable cells,
+    -eps_g * d_door elsewhere.
 
     Off the map counts as occupied and as far from any door as the map allows; with
     ``ghost_factor = 0`` the result is exactly 0 everywhere (no 0 * inf: d_door is
     finite even on maps without doors).
     """
-    row, col, inside = world_to_cell(fields, x, y)
-    passable = lookup(fields.passable, row, col, inside, False)
-    d_door = lookup(fields.door_dist, row, col, inside, FAR_M)
-    return jnp.where(passable, 0.0, -ghost_factor * d_door)
+    u, v = world_to_map_frame(fields, x, y)
+    cost = fields.ghost_cost[padded_cell_index(fields, u, v)]
+    return jnp.where(cost > 0, -ghost_factor * cost, 0.0)
 
 
 def log_ghost_prior_path(
     fields: MapFields, start: Array, end: Array, ghost_factor: Array, num_samples: int
 ) -> Array:
-    """Worst (lowest) log ghost prior along the straight motion ``start`` -> ``end``.
+    """Worst (lowest) log ghost prior along the straight motions ``start`` -> ``end``
+    (f32[..., 3] poses; f32[...] out).
 
     Evaluating only the endpoint (the paper) lets a gated 0.25 m step jump a 0.15 m
     wall for free; sampling the segment catches it. ``num_samples`` points include both
     ends; their spacing should not exceed a cell for a typical update step.
     """
-    t = jnp.linspace(0.0, 1.0, num_samples)
-    xs = start[0] + t * (end[0] - start[0])
-    ys = start[1] + t * (end[1] - start[1])
-    return jnp.min(jax.vmap(log_ghost_prior_at, in_axes=(None, 0, 0, None))(fields, xs, ys, ghost_factor))
+    t = jnp.linspace(0.0, 1.0, num_samples).reshape((1,) * (start.ndim - 1) + (num_samples,))
+
+    def sample_cells(start: Array, end: Array) -> Array:
+        xs = start[..., 0, None] + t * (end[..., 0, None] - start[..., 0, None])
+        ys = start[..., 1, None] + t * (end[..., 1, None] - start[..., 1, None])
+        return padded_cell_index(fields, *world_to_map_frame(fields, xs, ys))
+
+    # The cells apart from the gather: fused into it, their arithmetic runs one
+    # element at a time on XLA CPU (fusion.computed_apart).
+    cost = jnp.max(fields.ghost_cost[computed_apart(sample_cells, start, end)], axis=-1)
+    return jnp.where(cost > 0, -ghost_factor * cost, 0.0)

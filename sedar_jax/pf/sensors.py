@@ -34,8 +34,8 @@ from jax import Array
 
 from sedar_jax.config import FilterConfig, FilterParams
 from sedar_jax.fields import MapFields
-from sedar_jax.pf.fusion import computed_apart, in_particle_chunks, materialise
-from sedar_jax.pf.geometry import sincos, world_to_map_frame
+from sedar_jax.pf.fusion import computed_apart, in_particle_chunks
+from sedar_jax.pf.geometry import padded_cell_index, sincos, world_to_map_frame
 
 RANGE_MODES = ("amcl", "range-label", "range-combined")
 
@@ -141,17 +141,6 @@ def beam_tables(fields: MapFields, params: FilterParams, config: FilterConfig) -
     return BeamTables(cells, outside, framed.reshape(score.shape[0], -1))
 
 
-def padded_cell_index(fields: MapFields, u: Array, v: Array) -> Array:
-    """i32 flat index into :attr:`BeamTables.padded` of the cell holding map-frame point
-    (u, v) (cells from the lower-left corner): the cell itself when it is on the map, a
-    frame cell (scoring ``outside``) when not. The same cell as
-    :func:`~sedar_jax.pf.geometry.map_frame_to_cell` wherever that one is inside."""
-    height, width = fields.occ_dist.shape
-    col = jnp.clip(jnp.floor(u), -1.0, width).astype(jnp.int32) + 1
-    row = height - jnp.clip(jnp.floor(v), -1.0, height).astype(jnp.int32)
-    return row * (width + 2) + col
-
-
 def _gather_scores(tables: BeamTables, layer: Array, flat_index: Array, inside: Array) -> Array:
     """Score of beams (any shape) in ``layer`` ending in ``flat_index`` (if ``inside``)."""
     num_cells = tables.score.shape[1]
@@ -163,23 +152,26 @@ def _sensor_frames(
     fields: MapFields, params: FilterParams, poses: Array
 ) -> tuple[Array, Array, Array, Array, Array]:
     """Per particle: sensor position (u0, v0) in cells from the map's lower-left corner
-    and the cos/sin of its heading in the map frame, each f32[N], materialised; and
-    that heading (rad, not wrapped), f32[N]."""
-    sin_p, cos_p = sincos(poses[:, 2])
-    offset = params.sensor_offset
-    x = poses[:, 0] + cos_p * offset[0] - sin_p * offset[1]
-    y = poses[:, 1] + sin_p * offset[0] + cos_p * offset[1]
-    u0, v0 = world_to_map_frame(fields, x, y)
-    # The map-frame heading differs from the particle's by a constant: its trig by the
-    # angle-sum identity, from the particle's.
-    turn = offset[2] - fields.origin[2]
-    sin_t, cos_t = sincos(turn)
-    c = cos_p * cos_t - sin_p * sin_t
-    s = sin_p * cos_t + cos_p * sin_t
-    # Computed once into memory: otherwise XLA CPU recomputes the particle's trig in
-    # every beam that uses it (see fusion.materialise).
-    u0, v0, c, s = materialise(u0, v0, c, s)
-    return u0, v0, c, s, poses[:, 2] + turn
+    and the cos/sin of its heading in the map frame, each f32[N], computed into memory;
+    and that heading (rad, not wrapped), f32[N]."""
+
+    def frames(poses: Array) -> tuple[Array, Array, Array, Array, Array]:
+        sin_p, cos_p = sincos(poses[:, 2])
+        offset = params.sensor_offset
+        x = poses[:, 0] + cos_p * offset[0] - sin_p * offset[1]
+        y = poses[:, 1] + sin_p * offset[0] + cos_p * offset[1]
+        u0, v0 = world_to_map_frame(fields, x, y)
+        # The map-frame heading differs from the particle's by a constant: its trig by
+        # the angle-sum identity, from the particle's.
+        turn = offset[2] - fields.origin[2]
+        sin_t, cos_t = sincos(turn)
+        c = cos_p * cos_t - sin_p * sin_t
+        s = sin_p * cos_t + cos_p * sin_t
+        return u0, v0, c, s, poses[:, 2] + turn
+
+    # Computed apart: otherwise XLA CPU recomputes the particle's trig in every beam
+    # that uses it (see fusion.computed_apart).
+    return computed_apart(frames, poses)
 
 
 def _beam_grid(c: Array, s: Array, scan: Scan) -> tuple[Array, Array]:

@@ -4,8 +4,9 @@ AMCL clusters its kd-tree leaves and publishes the heaviest cluster's mean; the 
 a multimodal cloud (two rooms at once) would sit in a wall between them. The jit-
 friendly equivalent here, O(N):
 
-1. histogram the weights on a grid of ``radius``-sized square bins (hashed into a
-   fixed table, so its size does not depend on the map);
+1. histogram the weights on a grid of ``radius``-sized square bins, wrapped onto a
+   fixed 256 x 256 torus (so its size does not depend on the map; bins 256 radii
+   apart share a slot);
 2. start at the particle whose 3 x 3 bin neighbourhood holds the most weight;
 3. a few mean-shift iterations with a flat disc kernel of ``radius``.
 
@@ -21,9 +22,10 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from sedar_jax.pf.fusion import computed_apart
 from sedar_jax.pf.geometry import sincos, wrap_angle
 
-HASH_BITS = 16
+GRID_BITS = 8
 MEAN_SHIFT_ITERATIONS = 4
 
 
@@ -41,22 +43,32 @@ class Estimate(NamedTuple):
     weight: Array
 
 
-def _slot(ix: Array, iy: Array) -> Array:
-    h = (ix.astype(jnp.uint32) * jnp.uint32(73856093)) ^ (iy.astype(jnp.uint32) * jnp.uint32(19349663))
-    return (h & jnp.uint32((1 << HASH_BITS) - 1)).astype(jnp.int32)
+def _seed(x: Array, y: Array, w: Array, radius: float) -> Array:
+    """f32[2]: the position of the weighted particle with the heaviest 3 x 3 bin
+    neighbourhood (x, y, w: f32[N])."""
+    size = 1 << GRID_BITS
 
+    def slots(x: Array, y: Array) -> Array:
+        # Two's-complement masking wraps negative bins too; huge or NaN positions of
+        # inactive slots land in some bin with zero weight.
+        ix = jnp.floor(x / radius).astype(jnp.int32) & (size - 1)
+        iy = jnp.floor(y / radius).astype(jnp.int32) & (size - 1)
+        return iy * size + ix
 
-def _seed(xy: Array, w: Array, radius: float) -> Array:
-    """f32[2]: the particle position with the heaviest 3 x 3 bin neighbourhood."""
-    ix = jnp.floor(xy[:, 0] / radius).astype(jnp.int32)
-    iy = jnp.floor(xy[:, 1] / radius).astype(jnp.int32)
-    mass = jax.ops.segment_sum(w, _slot(ix, iy), num_segments=1 << HASH_BITS)
-    around = jnp.zeros_like(w)
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            around = around + mass[_slot(ix + dx, iy + dy)]
+    slot = computed_apart(slots, x, y)
+    mass = jax.ops.segment_sum(w, slot, num_segments=size * size).reshape(size, size)
+    wrapped = jnp.pad(mass, 1, mode="wrap")
+    rows = wrapped[:-2] + wrapped[1:-1] + wrapped[2:]
+    around = rows[:, :-2] + rows[:, 1:-1] + rows[:, 2:]
     # Only weighted particles may seed (inactive slots sit anywhere).
-    return xy[jnp.argmax(jnp.where(w > 0, around, -1.0))]
+    best = jnp.argmax(jnp.where(w > 0, around.reshape(-1)[slot], -1.0))
+    return jnp.stack([x[best], y[best]])
+
+
+def _weighted_sums(rows: Array, weights: Array) -> Array:
+    """f32[R]: sum over particles of weights * each row of f32[R, N], in one pass (a
+    matrix-vector product) rather than one reduction per row."""
+    return jnp.dot(rows, weights, precision="highest")
 
 
 def best_cluster(poses: Array, log_w: Array, radius: float) -> Estimate:
@@ -75,19 +87,16 @@ def best_cluster(poses: Array, log_w: Array, radius: float) -> Estimate:
     x, y, theta = poses[:, 0], poses[:, 1], poses[:, 2]
     w = jnp.exp(log_w)
     r2 = radius * radius
-    centre = _seed(poses[:, :2], w, radius)
+    centre = _seed(x, y, w, radius)
+    position_rows = jnp.stack([jnp.ones_like(x), x, y])
 
     def member_weights(c: Array) -> Array:
         return jnp.where((x - c[0]) ** 2 + (y - c[1]) ** 2 <= r2, w, 0.0)
 
-    def weighted_mean(weights: Array, total: Array) -> Array:
-        safe = jnp.where(total > 0, total, 1.0)
-        return jnp.stack([jnp.sum(weights * x), jnp.sum(weights * y)]) / safe
-
     for _ in range(MEAN_SHIFT_ITERATIONS):
-        wm = member_weights(centre)
-        total = jnp.sum(wm)
-        centre = jnp.where(total > 0, weighted_mean(wm, total), centre)
+        total, sum_x, sum_y = _weighted_sums(position_rows, member_weights(centre))
+        safe = jnp.where(total > 0, total, 1.0)
+        centre = jnp.where(total > 0, jnp.stack([sum_x, sum_y]) / safe, centre)
 
     wm = member_weights(centre)
     total = jnp.sum(wm)
@@ -96,9 +105,9 @@ def best_cluster(poses: Array, log_w: Array, radius: float) -> Estimate:
     wm = jnp.where(total > 0, wm, w)
     total = jnp.sum(wm)
     wn = wm / total
-    mean_x, mean_y = jnp.sum(wn * x), jnp.sum(wn * y)
     sin_theta, cos_theta = sincos(theta)
-    mean_theta = jnp.arctan2(jnp.sum(wn * sin_theta), jnp.sum(wn * cos_theta))
+    mean_x, mean_y, sum_sin, sum_cos = _weighted_sums(jnp.stack([x, y, sin_theta, cos_theta]), wn)
+    mean_theta = jnp.arctan2(sum_sin, sum_cos)
     dev = (x - mean_x, y - mean_y, wrap_angle(theta - mean_theta))
     cov = jnp.stack([jnp.stack([jnp.sum(wn * a * b) for b in dev]) for a in dev])
     return Estimate(jnp.stack([mean_x, mean_y, mean_theta]), cov, total / jnp.sum(w))

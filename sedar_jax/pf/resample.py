@@ -14,6 +14,10 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+SCAN_BLOCK = 32
+# Below this many elements the scan's fixed cost outweighs what it saves.
+BLOCKED_SCAN_MIN = 8192
+
 
 def normalise_log_weights(log_w: Array, active: Array) -> tuple[Array, Array]:
     """Normalise log weights over the active slots.
@@ -91,17 +95,45 @@ def adaptive_exponent(
     return jax.lax.cond(min_ess_ratio > 0, search, lambda: jnp.asarray(max_exponent, jnp.float32))
 
 
+def _blocked_scan(
+    values: Array, combine: Callable[[Array, Array], Array], across: Callable[[Array], Array], identity: float
+) -> Array:
+    """Inclusive running ``combine`` (add or max, with its ``identity``) of f32/i32[N].
+
+    XLA CPU runs its ``cumsum`` / ``cummax`` at about 12 ns an element. Here the array
+    is cut into blocks of ``SCAN_BLOCK``; one sequential scan runs down all blocks side by
+    side (vectorised), and ``across`` (the library's own cumulative op) carries the
+    block totals forward. Exact for integers and for max; a float sum is rounded in a
+    different order from ``cumsum``'s.
+    """
+    n = values.shape[0]
+    if n < BLOCKED_SCAN_MIN:
+        return across(values)
+    rows = -(-n // SCAN_BLOCK)
+    # Padding goes at the end, so it never reaches the first n outputs.
+    grid = jnp.pad(values, (0, rows * SCAN_BLOCK - n)).reshape(rows, SCAN_BLOCK).T
+
+    def step(running: Array, column: Array) -> tuple[Array, Array]:
+        running = combine(running, column)
+        return running, running
+
+    _, within = jax.lax.scan(step, jnp.full(rows, identity, values.dtype), grid)
+    carried_in = jnp.concatenate([jnp.full(1, identity, values.dtype), across(within[-1])[:-1]])
+    return combine(within, carried_in[None, :]).T.reshape(-1)[:n]
+
+
 def _cdf(log_w: Array) -> Array:
     """f32[N] normalised cumulative weights, non-decreasing, and flat on zero weights.
 
-    XLA's float32 prefix sum is a tree, not a left-to-right loop: at N ~ 1M its
-    rounding can make the running total dip or step up at a zero-weight particle. A
-    running maximum over the totals, with a zero-weight particle's own total left out,
-    restores both properties that the searches rely on.
+    A float32 prefix sum that is not one left-to-right loop (XLA's is a tree, and
+    :func:`_blocked_scan` adds blocks apart) can make the running total dip or step up
+    at a zero-weight particle (seen at N ~ 1M). A running maximum over the totals, with
+    a zero-weight particle's own total left out, restores both properties that the
+    searches rely on (the maximum is exact in any order).
     """
     w = jnp.exp(log_w)
-    total = jnp.cumsum(w)
-    cdf = jax.lax.cummax(jnp.where(w > 0, total, -jnp.inf))
+    total = _blocked_scan(w, jnp.add, jnp.cumsum, 0.0)
+    cdf = _blocked_scan(jnp.where(w > 0, total, -jnp.inf), jnp.maximum, jax.lax.cummax, -jnp.inf)
     return cdf / cdf[-1]
 
 
@@ -147,7 +179,7 @@ def _search_sorted(log_w: Array, queries: Array) -> Array:
         exact, lambda: below, lambda: jnp.searchsorted(queries, cdf, side="left").astype(jnp.int32)
     )
     starts = jnp.zeros(num_samples + 1, jnp.int32).at[below].add(1)
-    return jnp.cumsum(starts)[:num_samples]
+    return _blocked_scan(starts, jnp.add, jnp.cumsum, 0)[:num_samples]
 
 
 def systematic(key: Array, log_w: Array, num_samples: int) -> Array:

@@ -17,7 +17,14 @@ from sedar_jax.config import RESAMPLERS, Settings
 from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.resample import RESAMPLERS as RESAMPLER_FNS
-from sedar_jax.pf.resample import _cdf, _search, _search_sorted, adaptive_exponent, normalise_log_weights
+from sedar_jax.pf.resample import (
+    _blocked_scan,
+    _cdf,
+    _search,
+    _search_sorted,
+    adaptive_exponent,
+    normalise_log_weights,
+)
 
 NUM_KEYS = 4000
 SIGMAS = 5.0
@@ -111,6 +118,22 @@ def test_sorted_search_equals_the_binary_search(num: int) -> None:
             searched = np.asarray(jax.jit(_search)(log_w, q))
             np.testing.assert_array_equal(merged, searched)
             assert np.all(np.isfinite(np.asarray(log_w)[merged]))
+
+
+@pytest.mark.parametrize("num", [5, 8191, 8192, 50_001, 1_000_003])
+def test_blocked_scan_equals_the_library_scans(num: int) -> None:
+    rng = np.random.default_rng(num)
+    counts = rng.integers(0, 4, size=num).astype(np.int32)
+    total = jax.jit(lambda c: _blocked_scan(c, jnp.add, jnp.cumsum, 0))(jnp.asarray(counts))
+    np.testing.assert_array_equal(np.asarray(total), np.cumsum(counts))
+    values = rng.normal(size=num).astype(np.float32)
+    values[rng.uniform(size=num) < 0.3] = -np.inf
+    running = jax.jit(lambda v: _blocked_scan(v, jnp.maximum, jax.lax.cummax, -jnp.inf))(jnp.asarray(values))
+    np.testing.assert_array_equal(np.asarray(running), np.maximum.accumulate(values))
+    positive = np.abs(values[np.isfinite(values)])
+    sums = jax.jit(lambda v: _blocked_scan(v, jnp.add, jnp.cumsum, 0.0))(jnp.asarray(positive))
+    exact = np.cumsum(positive.astype(np.float64))
+    np.testing.assert_allclose(np.asarray(sums), exact, rtol=1e-4)
 
 
 def test_cdf_is_monotone_and_flat_on_zero_weights() -> None:

@@ -3,14 +3,17 @@
 XLA fuses producers into their consumers. That is usually right, but on CPU three
 patterns cost more fused than apart, and the particle filter hits all three:
 
-* a per-particle value (the heading's cos/sin) fused into a per-ray consumer is
-  recomputed for every ray and every use (:func:`materialise`);
+* an expensive per-particle value (the heading's cos/sin, a random draw) fused into
+  per-beam consumers is recomputed for every beam and every use;
 * index arithmetic fused into the gather that consumes it runs one element at a time,
-  where on its own it is vectorised (:func:`computed_apart`);
+  where on its own it is vectorised;
 * a particles x beams intermediate that leaves the cache between being written and
-  being read (:func:`in_particle_chunks`).
+  being read.
 
-Off CPU the last two are plain calls.
+:func:`computed_apart` handles the first two (a conditional is a fusion boundary XLA
+keeps), :func:`in_particle_chunks` the third. Off CPU both are plain calls. (A dot
+with the identity used to serve for the first; since jax 0.10 XLA CPU hands it to
+YNNPACK, which cost 1.2 ms for three rows of 50k.)
 """
 
 from __future__ import annotations
@@ -21,20 +24,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from jax import Array
-
-
-def materialise(*arrays: Array) -> tuple[Array, ...]:
-    """The same f32[R] arrays, computed once into memory.
-
-    Otherwise XLA CPU fuses their producers (the rays' cos/sin of each particle's
-    heading) into every consumer and recomputes them per ray and per use, which cost
-    more than the march itself; ``optimization_barrier`` is expanded before fusion on
-    CPU. A dot with the identity is never fused with its operand's producers, and is
-    exact for finite values (x * 1 + y * 0).
-    """
-    stacked = jnp.stack(arrays, axis=1)
-    out = jnp.dot(stacked, jnp.eye(len(arrays), dtype=stacked.dtype), precision="highest")
-    return tuple(out[:, i] for i in range(len(arrays)))
 
 
 def on_cpu() -> bool:

@@ -28,7 +28,7 @@ from jax import Array
 from sedar_jax.fields import DIR_SCALE as _DIR_SCALE
 from sedar_jax.fields import DIR_STOP as _DIR_STOP
 from sedar_jax.fields import MapFields
-from sedar_jax.pf.fusion import computed_apart, materialise
+from sedar_jax.pf.fusion import computed_apart
 
 _BOUNDARY_NUDGE = 1e-3  # cells: step just past a boundary so the next cell is entered
 
@@ -255,7 +255,6 @@ def cast_rays(
         ``max_cells`` or ran out of steps.
     """
     num_rays = u0.shape[0]
-    u0, v0, du, dv = materialise(u0, v0, du, dv)
     t = jnp.zeros(num_rays, jnp.float32)
     if table is not None and ray_bin is None:
         ray_bin = heading_bins(jnp.arctan2(dv, du), table.shape[-1])

@@ -237,14 +237,26 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(7, 4.5))
     series: dict[tuple, list[tuple[int, float]]] = {}
     for r in rows:
         if "median_ms" in r:
             series.setdefault((r["impl"], r["mode"], r["k"]), []).append((r["n"], r["median_ms"]))
+    # Colour = sensor mode, line = implementation, marker = beam count.
+    modes = sorted({mode for _, mode, _ in series})
+    colours = {mode: f"C{i}" for i, mode in enumerate(modes)}
+    lines = {"jax": "-", "numpy": "--", "amcl-pypi": ":"}
+    beams = sorted({k for _, _, k in series})
+    markers = {k: "osD^v"[i % 5] for i, k in enumerate(beams)}
     for (impl, mode, k), pts in sorted(series.items()):
         pts.sort()
-        ax.loglog(*zip(*pts, strict=True), marker="o", label=f"{impl} {mode} K={k}")
+        ax.loglog(
+            *zip(*pts, strict=True),
+            color=colours[mode],
+            linestyle=lines.get(impl, "-."),
+            marker=markers[k],
+            label=f"{impl} {mode} K={k}",
+        )
     ax.set_xlabel("particles N")
     ax.set_ylabel("ms per filter update")
     ax.grid(True, which="both", alpha=0.3)

@@ -23,7 +23,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-from jax import Array
+from jax import Array, custom_batching
 
 
 def on_cpu() -> bool:
@@ -40,10 +40,28 @@ def computed_apart(fn: Callable[..., Any], *args: Array) -> Any:
     what it does vectorised on its own. A conditional is a fusion boundary XLA keeps;
     both branches are ``fn``, so the predicate does not matter (it only has to depend
     on data, or XLA folds the conditional away).
+
+    Under ``jax.vmap`` (the batched sweeps) a conditional whose predicate is batched
+    becomes a select that runs both branches; a custom batching rule instead vmaps
+    ``fn`` inside one conditional with an unbatched predicate, so ``fn`` runs once.
     """
     if not on_cpu():
         return fn(*args)
-    return jax.lax.cond(jnp.ravel(args[0])[0] != 0, fn, fn, *args)
+    # The batching rule needs every input explicit: values ``fn`` closes over (traced
+    # fields, params, the scan) become trailing operands.
+    converted, closed_over = jax.closure_convert(fn, *args)
+
+    @custom_batching.custom_vmap
+    def apart(*operands: Array) -> Any:
+        return jax.lax.cond(jnp.ravel(operands[0])[0] != 0, converted, converted, *operands)
+
+    @apart.def_vmap
+    def apart_batched(axis_size: int, in_batched: list[bool], *operands: Array) -> tuple[Any, Any]:
+        in_axes = [0 if batched else None for batched in in_batched]
+        out = computed_apart(jax.vmap(converted, in_axes=in_axes, axis_size=axis_size), *operands)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return apart(*args, *closed_over)
 
 
 #: Beams per particle chunk on CPU: the chunk's endpoint cells (4 bytes each) stay in

@@ -1,4 +1,5 @@
-"""Train the segmentation network on renders of generated buildings (CPU, fixed seed).
+"""Train the segmentation network on renders of generated buildings (fixed seed; CPU, or
+a GPU when torch sees one).
 
     python -m segmentation.train --out segmentation/weights/sedar_seg.pt
 
@@ -24,6 +25,7 @@ from segmentation.data import EVAL_SEED_BASE, TRAIN_SEED_BASE, generated_maps, r
 from segmentation.metrics import SEMANTIC, confusion, iou, scanline_accuracy
 from segmentation.model import SegConfig, UNet, num_parameters
 from segmentation.render import CLASS_NAMES, DOOR, NUM_CLASSES, OTHER, WALL, WINDOW
+from segmentation.segment import pick_device
 from segmentation.weights_io import DEFAULT_WEIGHTS, load_model, save_weights
 
 
@@ -85,13 +87,16 @@ def warm_start(model: UNet, old: UNet) -> None:
 
 
 @torch.no_grad()
-def predict(model: UNet, rgb: np.ndarray, batch_size: int = 32) -> np.ndarray:
-    """u8[N, H, W] argmax classes for u8[N, H, W, 3] images."""
+def predict(
+    model: UNet, rgb: np.ndarray, batch_size: int = 32, device: torch.device | None = None
+) -> np.ndarray:
+    """u8[N, H, W] argmax classes for u8[N, H, W, 3] images (on ``device``, default CPU)."""
     model.eval()
+    device = torch.device("cpu") if device is None else device
     out = []
     for i in range(0, len(rgb), batch_size):
-        x = torch.from_numpy(rgb[i : i + batch_size]).permute(0, 3, 1, 2).float()
-        out.append(model(x).argmax(1).to(torch.uint8).numpy())
+        x = torch.from_numpy(rgb[i : i + batch_size]).to(device).permute(0, 3, 1, 2).float()
+        out.append(model(x).argmax(1).to(torch.uint8).cpu().numpy())
     return np.concatenate(out)
 
 
@@ -120,8 +125,12 @@ def main(argv: list[str] | None = None) -> None:
         help="warm-up + cosine LR over --max-minutes of wall time (instead of one-cycle over --steps), so a "
         "run cut by the time cap still ends annealed; --steps is then only an upper bound",
     )
+    ap.add_argument(
+        "--device", default=None, help="torch device (default: CUDA when torch sees a GPU, else CPU)"
+    )
     args = ap.parse_args(argv)
 
+    device = pick_device(args.device)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
@@ -140,8 +149,8 @@ def main(argv: list[str] | None = None) -> None:
     model = UNet(config)
     if args.init:
         warm_start(model, load_model(args.init))
-    model = model.to(memory_format=torch.channels_last)
-    weights = class_weights(train.labels, args.weight_power)
+    model = model.to(device, memory_format=torch.channels_last)
+    weights = class_weights(train.labels, args.weight_power).to(device)
     print(f"class weights {[round(float(w), 3) for w in weights]}", file=sys.stderr)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     sched = (
@@ -161,6 +170,7 @@ def main(argv: list[str] | None = None) -> None:
         flip = torch.from_numpy(rng.random(args.batch) < 0.5)
         x[flip] = x[flip].flip(-1)
         y[flip] = y[flip].flip(-1)
+        x, y = x.to(device), y.to(device)
         if sched is None:
             for group in opt.param_groups:
                 group["lr"] = args.lr * lr_factor((time.time() - t1) / 60 / args.max_minutes)
@@ -175,7 +185,7 @@ def main(argv: list[str] | None = None) -> None:
             sched.step()
         running += float(loss.detach())
         if step % args.log_every == 0 or step == args.steps:
-            pred = predict(model, val.rgb)
+            pred = predict(model, val.rgb, device=device)
             ious = iou(confusion(val.labels, pred))
             miou = float(np.nanmean(ious[list(SEMANTIC)]))
             scan_acc, _ = scanline_accuracy(val.labels, pred, Camera.kinect())
@@ -207,6 +217,7 @@ def main(argv: list[str] | None = None) -> None:
         "render_seconds": round(t_render, 1),
         "train_seconds": round(t_train, 1),
         "torch": torch.__version__,
+        "device": str(device),
         "parameters": num_parameters(model),
     }
     save_weights(model, args.out, info)

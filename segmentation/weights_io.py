@@ -21,7 +21,7 @@ def save_weights(model: UNet, path: str | Path, info: dict | None = None) -> Non
     """Write ``path`` (fp16 state_dict) and ``path`` with suffix .json (config + info)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
+    state = {k: (v.half() if v.is_floating_point() else v).cpu() for k, v in model.state_dict().items()}
     torch.save(state, path)
     meta = {"config": model.config.to_dict(), **(info or {})}
     path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")

@@ -294,3 +294,19 @@ def test_segment_sequence_input_errors(tmp_path, building):
     with pytest.raises(InputError, match=r"camera\.yaml"):
         (seq / "camera.yaml").unlink()
         segment_sequence(seq, progress=False)
+
+
+def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
+    import json
+
+    from segmentation import train
+    from segmentation.weights_io import load_model
+
+    out = tmp_path / "tiny.pt"
+    data = ["--buildings", "2", "--frames-per-building", "3", "--val-buildings", "1"]
+    net = ["--base", "8", "--depth", "2", "--device", "cpu"]
+    train.main(["--out", str(out), *data, *net, "--steps", "2", "--batch", "2", "--log-every", "2"])
+    model = load_model(out)
+    assert model.config.base == 8 and model.config.depth == 2
+    info = json.loads(out.with_suffix(".json").read_text())
+    assert info["trained_steps"] == 2 and info["device"] == "cpu" and not info.get("partial", False)

@@ -115,14 +115,6 @@ def padded_cell_index(fields: MapFields, u: Array, v: Array) -> Array:
     return row * (width + 2) + col
 
 
-def lookup(grid: Array, row: Array, col: Array, inside: Array, outside_value: Array | float) -> Array:
-    """grid[row, col], or ``outside_value`` where the cell is off the map."""
-    height, width = grid.shape
-    # A flat gather is ~2x faster than a 2-D one on XLA CPU.
-    flat_index = jnp.clip(row, 0, height - 1) * width + jnp.clip(col, 0, width - 1)
-    return jnp.where(inside, grid.reshape(-1)[flat_index], outside_value)
-
-
 def cell_centre_to_world(fields: MapFields, row: Array, col: Array) -> tuple[Array, Array]:
     """Centre of cell (row, col) -> world (x, y)."""
     height = fields.occ_dist.shape[0]

@@ -93,9 +93,8 @@ class FieldsReport(NamedTuple):
 
 def framed_ghost_cost(passable: np.ndarray, door_dist: np.ndarray) -> np.ndarray:
     """:attr:`MapFields.ghost_cost` of bool[H, W] ``passable`` and f32[H, W] ``door_dist``."""
-    framed = np.full((passable.shape[0] + 2, passable.shape[1] + 2), FAR_M, np.float32)
-    framed[1:-1, 1:-1] = np.where(passable, 0.0, door_dist)
-    return framed.reshape(-1)
+    cost = np.where(passable, 0.0, door_dist).astype(np.float32)
+    return np.pad(cost, 1, constant_values=FAR_M).reshape(-1)
 
 
 def distance_to(mask: np.ndarray, resolution: float) -> np.ndarray:

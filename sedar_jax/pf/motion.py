@@ -106,6 +106,12 @@ def sample_omni(noise: Array | tuple[Array, Array, Array], pose: Array, delta: A
 MOTION_MODELS = {"differential": sample_differential, "omni": sample_omni}
 
 
+def _log_prior_of_cost(cost: Array, ghost_factor: Array) -> Array:
+    """-eps_g * cost (cost: metres of :attr:`MapFields.ghost_cost`), exactly 0 on
+    passable cells whatever eps_g."""
+    return jnp.where(cost > 0, -ghost_factor * cost, 0.0)
+
+
 def log_ghost_prior_at(fields: MapFields, x: Array, y: Array, ghost_factor: Array) -> Array:
     """Log ghost prior of positions (x, y: metres, any shape): 0 on passable cells,
     -eps_g * d_door elsewhere.
@@ -115,8 +121,7 @@ def log_ghost_prior_at(fields: MapFields, x: Array, y: Array, ghost_factor: Arra
     finite even on maps without doors).
     """
     u, v = world_to_map_frame(fields, x, y)
-    cost = fields.ghost_cost[padded_cell_index(fields, u, v)]
-    return jnp.where(cost > 0, -ghost_factor * cost, 0.0)
+    return _log_prior_of_cost(fields.ghost_cost[padded_cell_index(fields, u, v)], ghost_factor)
 
 
 def log_ghost_prior_path(
@@ -139,4 +144,4 @@ def log_ghost_prior_path(
     # The cells apart from the gather: fused into it, their arithmetic runs one
     # element at a time on XLA CPU (fusion.computed_apart).
     cost = jnp.max(fields.ghost_cost[computed_apart(sample_cells, start, end)], axis=-1)
-    return jnp.where(cost > 0, -ghost_factor * cost, 0.0)
+    return _log_prior_of_cost(cost, ghost_factor)

@@ -170,7 +170,13 @@ def log_likelihoods(
     mode: str,
     max_steps: int = 64,
 ) -> np.ndarray:
-    """f32[N] log likelihoods (product aggregation) of ``scan`` for ``poses`` f32[N, 3]."""
+    """f32[N] log likelihoods (product aggregation) of ``scan`` for ``poses`` f32[N, 3].
+
+    The label terms are the paper's (identity ``label_confusion``, the default).
+    """
+    confusion = np.asarray(params.label_confusion)
+    if not np.array_equal(confusion, np.eye(confusion.shape[0], dtype=confusion.dtype)):
+        raise NotImplementedError("the NumPy reference implements the identity label_confusion only")
     off = np.asarray(params.sensor_offset, F32)
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     sx = poses[:, 0] + c * off[0] - s * off[1]

@@ -70,7 +70,11 @@ class Settings:
     """Every user-settable knob, with nav2 AMCL's defaults where nav2 has the concept.
 
     Units: metres, radians, seconds. ``sigma_label`` maps class *names* to a sigma (m)
-    that overrides the prior-derived ``sigma_hit / sqrt(P(l))``.
+    that overrides the prior-derived ``sigma_hit / sqrt(P(l))``. ``label_confusion``
+    maps a *true* class name to ``{observed class name: P(observed | true)}``: how often
+    the segmenter calls a surface of the true class by each name (a row may sum to less
+    than 1, the rest being columns it leaves unlabelled). A true class not given keeps
+    the default row, "always observed as itself" (the paper's model).
     """
 
     # nav2 AMCL names
@@ -109,6 +113,7 @@ class Settings:
     w_occ: float = 0.25
     w_lbl: float = 0.75
     sigma_label: dict = field(default_factory=dict)
+    label_confusion: dict = field(default_factory=dict)
     beam_aggregation: str = "product"
     # 60 columns of one camera are far from independent: their plain product (1.0)
     # collapses the cloud. 0.1 (about six independent beams' worth) localised on 10/12
@@ -279,7 +284,46 @@ def _check_value(source: str, name: str, value: Any) -> Any:
                 )
             checked[str(cname)] = number
         return checked
+    if name == "label_confusion":
+        return _check_confusion(source, value)
     raise AssertionError(f"unhandled setting {name}")
+
+
+def _check_confusion(source: str, value: Any) -> dict[str, dict[str, float]]:
+    """``label_confusion``: {true name: {observed name: probability}}, rows summing to <= 1."""
+    if not isinstance(value, dict):
+        raise InputError(
+            source,
+            "label_confusion",
+            f"expected a mapping of true class to observed classes, got {_short(value)}",
+        )
+    checked: dict[str, dict[str, float]] = {}
+    for true_name, row in value.items():
+        where = f"label_confusion.{_field_name(str(true_name))}"
+        if not isinstance(row, dict):
+            raise InputError(
+                source, where, f"expected a mapping of observed class to probability, got {_short(row)}"
+            )
+        probabilities = {}
+        for observed, p in row.items():
+            number = None
+            if not isinstance(p, bool) and isinstance(p, (int, float)):
+                try:
+                    number = float(p)
+                except OverflowError:
+                    number = None
+            if number is None or not 0.0 <= number <= 1.0:
+                raise InputError(
+                    source,
+                    f"{where}.{_field_name(str(observed))}",
+                    f"must be a probability in [0, 1], got {_short(p)}",
+                )
+            probabilities[str(observed)] = number
+        total = sum(probabilities.values())
+        if total > 1.0 + 1e-6:
+            raise InputError(source, where, f"probabilities sum to {total:.6g}, more than 1")
+        checked[str(true_name)] = probabilities
+    return checked
 
 
 def settings_from_mapping(
@@ -410,6 +454,8 @@ class FilterParams(NamedTuple):
         z_hit, z_rand: f32[] likelihood mixture weights (AMCL).
         sigma_hit: f32[] m, range likelihood sigma.
         sigma_label: f32[L] m per class slot; NaN = derive sigma_hit / sqrt(P(l)).
+        label_confusion: f32[L, L] P(observed slot o | true slot t) at [o, t]: the
+            segmenter's confusion (identity: labels taken as true, as the paper does).
         max_dist: f32[] m, cap of every distance field (laser_likelihood_max_dist).
         range_max: f32[] m, ranges at or above it carry no term.
         ray_max_range: f32[] m, rays longer than this score as a miss (inf: no limit).
@@ -441,6 +487,7 @@ class FilterParams(NamedTuple):
     z_rand: Any
     sigma_hit: Any
     sigma_label: Any
+    label_confusion: Any
     max_dist: Any
     range_max: Any
     ray_max_range: Any
@@ -496,6 +543,28 @@ def make_config(settings: Settings, mode: str, fixed_particles: bool = False) ->
     )
 
 
+def confusion_matrix(confusion: dict[str, dict[str, float]], class_names: tuple[str, ...]) -> np.ndarray:
+    """f32[L, L] P(observed slot | true slot) at [observed, true] from the name-keyed
+    ``Settings.label_confusion``: identity columns for true classes it does not give.
+
+    Raises:
+        InputError: a class name that is not in the map.
+    """
+    named = set(confusion) | {observed for row in confusion.values() for observed in row}
+    unknown = sorted(named - set(class_names))
+    if unknown:
+        raise InputError(
+            "config", "label_confusion", f"classes {unknown} are not in the map (has {list(class_names)})"
+        )
+    slot = {name: i for i, name in enumerate(class_names)}
+    matrix = np.eye(max(len(class_names), 1), dtype=np.float32)
+    for true_name, row in confusion.items():
+        matrix[:, slot[true_name]] = 0.0
+        for observed, p in row.items():
+            matrix[slot[observed], slot[true_name]] = p
+    return matrix
+
+
 def make_params(
     settings: Settings,
     class_names: tuple[str, ...],
@@ -519,6 +588,7 @@ def make_params(
     sigma_label = np.array(
         [settings.sigma_label.get(name, np.nan) for name in class_names] or [np.nan], np.float32
     )
+    label_confusion = confusion_matrix(settings.label_confusion, class_names)
     effective_range_max = settings.laser_max_range if settings.laser_max_range > 0 else range_max
     f32 = np.float32
     return FilterParams(
@@ -529,6 +599,7 @@ def make_params(
         z_rand=f32(settings.z_rand),
         sigma_hit=f32(settings.sigma_hit),
         sigma_label=sigma_label,
+        label_confusion=label_confusion,
         max_dist=f32(settings.laser_likelihood_max_dist),
         range_max=f32(effective_range_max),
         ray_max_range=f32(settings.ray_max_range if settings.ray_max_range > 0 else np.inf),

@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 import torch
+import yaml
 
 from segmentation.camera import Camera
 from segmentation.data import (
@@ -34,7 +35,7 @@ from segmentation.data import (
     real_maps,
     render_set,
 )
-from segmentation.metrics import SEMANTIC, confusion, iou, scanline_accuracy
+from segmentation.metrics import SEMANTIC, confusion, iou, label_confusion, scanline_accuracy
 from segmentation.render import CLASS_NAMES, NUM_CLASSES
 from segmentation.weights_io import load_model
 
@@ -55,7 +56,20 @@ def scores(truth: np.ndarray, pred: np.ndarray, camera: Camera) -> dict:
         "pixel_accuracy": round(float(np.trace(conf) / conf.sum()), 4),
         "scanline_accuracy": round(scan_acc, 4),
         "scanline_iou": {CLASS_NAMES[c]: round(float(scan_ious[c]), 4) for c in (0, *SEMANTIC)},
+        "label_confusion": label_confusion(scan_conf),
     }
+
+
+def write_confusion_yaml(path: str, scored: dict, result: dict) -> None:
+    """Write ``scored``'s scanline label confusion as a filter settings file."""
+
+    header = (
+        f"# P(observed | true) of the scanline labels of {result['weights']} weights on "
+        f"{scored['frames']} unseen test frames\n# (python -m segmentation.evaluate); "
+        "for sedar localise --config (merge with other settings as needed)\n"
+    )
+    with open(path, "w") as handle:
+        handle.write(header + yaml.safe_dump({"label_confusion": scored["label_confusion"]}, sort_keys=False))
 
 
 def colour_classifier(train: RenderedSet, levels: int = 32) -> np.ndarray:
@@ -94,6 +108,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--colour-baseline", action="store_true", help="also score a colour-only classifier")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None, help="also write the results here")
+    ap.add_argument(
+        "--confusion-yaml",
+        default=None,
+        help="write the scanline label confusion of all test frames here, as the filter's "
+        "label_confusion setting (a config file for sedar localise --config)",
+    )
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     camera = Camera.kinect()
@@ -138,6 +158,8 @@ def main(argv: list[str] | None = None) -> dict:
     if args.json:
         with open(args.json, "w") as handle:
             handle.write(text + "\n")
+    if args.confusion_yaml:
+        write_confusion_yaml(args.confusion_yaml, result["all" if "all" in result else "generated"], result)
     print(f"evaluated {n_frames} frames in {result['seconds']} s", file=sys.stderr)
     return result
 

@@ -38,3 +38,20 @@ def scanline_accuracy(truth: np.ndarray, pred: np.ndarray, camera: Camera) -> tu
         lp, _, _ = extract_scanline(p, camera, ignore=(FLOOR, CEILING))
         conf += confusion(lt, lp)
     return float(np.trace(conf) / max(conf.sum(), 1)), conf
+
+
+def label_confusion(conf: np.ndarray) -> dict[str, dict[str, float]]:
+    """P(observed | true) over wall/door/window from a scanline confusion (i64[C, C],
+    rows true, columns predicted), keyed by class name: the filter's
+    ``label_confusion`` setting. A true class's columns predicted as anything else
+    (other, floor, ceiling) become label 0 in a scan and carry no term, so each row
+    sums to at most 1. A class with no true column is left out (observed as itself).
+    """
+    from segmentation.render import CLASS_NAMES
+
+    rows = {}
+    for t in SEMANTIC:
+        total = conf[t].sum()
+        if total > 0:
+            rows[CLASS_NAMES[t]] = {CLASS_NAMES[o]: round(float(conf[t, o] / total), 4) for o in SEMANTIC}
+    return rows

@@ -15,7 +15,7 @@ and row ``H - 1 - floor(v / res)``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -294,7 +294,9 @@ def world_ray(
 class SensorSetup:
     """The parameters of the sensor models, as plain Python numbers.
 
-    ``sigma_override`` maps class *ids* to a sigma (m).
+    ``sigma_override`` maps class *ids* to a sigma (m). ``confusion`` maps a true class
+    id to {observed id: P(observed | true)}; a true class it does not name is always
+    observed as itself (so an empty mapping is the paper's model).
     """
 
     z_hit: float
@@ -307,6 +309,7 @@ class SensorSetup:
     w_lbl: float
     sensor_offset: tuple[float, float, float]
     sigma_override: dict[int, float]
+    confusion: dict[int, dict[int, float]] = field(default_factory=dict)
 
 
 def _field_at(semantic_map: SemanticMap, grid: np.ndarray, x: float, y: float, cap: float) -> float:
@@ -316,6 +319,26 @@ def _field_at(semantic_map: SemanticMap, grid: np.ndarray, x: float, y: float, c
 
 def _mixture(z_hit: float, z_rand: float, range_max: float, d: float, sigma: float) -> float:
     return z_hit * math.exp(-(d * d) / (2.0 * sigma * sigma)) + z_rand / range_max
+
+
+def _label_p(of: OracleFields, s: SensorSetup, cid: int, distance: dict[int, float]) -> float:
+    """Likelihood of observing class ``cid`` at a place whose (capped) distance to each
+    class's cells is ``distance[id]``: with a confusion, the Gaussians of every true
+    class that has cells, each weighted by P(cid | true class)."""
+    if not s.confusion:
+        sigma = label_sigma(of, cid, s.sigma_hit, s.sigma_override)
+        return _mixture(s.z_hit, s.z_rand, s.range_max, distance[cid], sigma)
+    near = 0.0
+    for true_id in of.label_dist:
+        if not of.present[true_id]:
+            continue
+        row = s.confusion.get(true_id, {true_id: 1.0})
+        p_seen = row.get(cid, 0.0)
+        if p_seen > 0.0:
+            d = distance[true_id]
+            sigma = label_sigma(of, true_id, s.sigma_hit, s.sigma_override)
+            near += p_seen * math.exp(-(d * d) / (2.0 * sigma * sigma))
+    return s.z_hit * near + s.z_rand / s.range_max
 
 
 def beam_terms(
@@ -340,7 +363,6 @@ def beam_terms(
         r = float(range_[k])
         has_range = math.isfinite(r) and 0.0 <= r < s.range_max
         angle = sth + float(bearing[k])
-        sigma_l = label_sigma(of, cid, s.sigma_hit, s.sigma_override) if has_label else math.nan
         if mode in ("amcl", "range-label", "range-combined"):
             if not has_range:
                 terms.append(None)
@@ -355,8 +377,9 @@ def beam_terms(
             )
             p_label = None
             if has_label:
-                d_l = _field_at(semantic_map, of.label_dist[cid], ex, ey, s.max_dist)
-                p_label = _mixture(s.z_hit, s.z_rand, s.range_max, d_l, sigma_l)
+                fields_at = of.label_dist.items()
+                distance = {t: _field_at(semantic_map, g, ex, ey, s.max_dist) for t, g in fields_at}
+                p_label = _label_p(of, s, cid, distance)
             if mode == "amcl":
                 terms.append(p_range)
             elif mode == "range-label":
@@ -370,10 +393,10 @@ def beam_terms(
             ray = world_ray(semantic_map, of.stop, sx, sy, angle, s.ray_max_range)
             min_gap = min(min_gap, ray.min_tie_gap)
             if ray.kind == "hit":
-                d_l = min(float(of.label_dist[cid][ray.row, ray.col]), s.max_dist)
-            else:
-                d_l = s.max_dist  # a miss scores the worst (capped) distance
-            terms.append(_mixture(s.z_hit, s.z_rand, s.range_max, d_l, sigma_l))
+                distance = {t: min(float(g[ray.row, ray.col]), s.max_dist) for t, g in of.label_dist.items()}
+            else:  # a miss scores the worst (capped) distance
+                distance = dict.fromkeys(of.label_dist, s.max_dist)
+            terms.append(_label_p(of, s, cid, distance))
         else:
             raise ValueError(mode)
     return terms, min_gap

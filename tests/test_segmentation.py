@@ -25,6 +25,7 @@ from segmentation.render import (  # noqa: E402
     CEILING,
     DOOR,
     FLOOR,
+    NUM_CLASSES,
     OTHER,
     WALL,
     WINDOW,
@@ -310,3 +311,23 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     assert model.config.base == 8 and model.config.depth == 2
     info = json.loads(out.with_suffix(".json").read_text())
     assert info["trained_steps"] == 2 and info["device"] == "cpu" and not info.get("partial", False)
+
+
+def test_scanline_confusion_becomes_the_filters_label_confusion(tmp_path):
+    """Rows are true classes, normalised over every column of that class, so columns
+    predicted as other/floor/ceiling (no term in a scan) leave a row summing below 1;
+    the YAML that ``segmentation.evaluate --confusion-yaml`` writes is a valid config."""
+    from sedar_jax.config import load_settings
+    from segmentation.evaluate import write_confusion_yaml
+    from segmentation.metrics import label_confusion
+
+    conf = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
+    conf[WALL, WALL], conf[WALL, DOOR] = 90, 10
+    conf[DOOR, DOOR], conf[DOOR, WALL], conf[DOOR, OTHER] = 30, 60, 10  # 10 % called "other"
+    rows = label_confusion(conf)
+    assert rows["wall"] == {"wall": 0.9, "door": 0.1, "window": 0.0}
+    assert rows["door"] == {"wall": 0.6, "door": 0.3, "window": 0.0}
+    assert "window" not in rows  # no true window column: left as "observed as itself"
+    path = tmp_path / "confusion.yaml"
+    write_confusion_yaml(str(path), {"frames": 3, "label_confusion": rows}, {"weights": "test"})
+    assert load_settings(path).label_confusion == rows

@@ -75,10 +75,10 @@ def engine(mode: str, how: str) -> Callable[[np.ndarray, np.ndarray, np.ndarray]
 
         _COMPILED[mode, how] = batch
 
-    def call(poses: np.ndarray, label: np.ndarray, range_: np.ndarray) -> np.ndarray:
+    def call(poses: np.ndarray, label: np.ndarray, range_: np.ndarray, params: object = PARAMS) -> np.ndarray:
         out, num_unfinished = _COMPILED[mode, how](
             FIELDS,
-            PARAMS,
+            params,
             jnp.asarray(poses, jnp.float32),
             jnp.asarray(label, jnp.int32),
             jnp.asarray(range_, jnp.float32),
@@ -127,11 +127,19 @@ def random_scan(seed: int) -> tuple[np.ndarray, np.ndarray]:
     return label, range_.astype(np.float32)
 
 
-def compare(mode: str, how: str, poses: np.ndarray, label: np.ndarray, range_: np.ndarray) -> np.ndarray:
+def compare(
+    mode: str,
+    how: str,
+    poses: np.ndarray,
+    label: np.ndarray,
+    range_: np.ndarray,
+    params: object = PARAMS,
+    setup: SensorSetup = SETUP,
+) -> np.ndarray:
     """Assert engine == oracle (rtol 1e-4) on every particle whose rays pass no cell corner;
     returns the oracle values."""
-    got = engine(mode, how)(poses, label, range_)
-    expected, gaps = log_likelihoods(MAP, OF, SETUP, mode, how, poses, BEARING, label, range_)
+    got = engine(mode, how)(poses, label, range_, params)
+    expected, gaps = log_likelihoods(MAP, OF, setup, mode, how, poses, BEARING, label, range_)
     clean = gaps >= CORNER_GAP
     if mode == "rays":
         print(f"{mode}/{how}: {int((~clean).sum())}/{len(clean)} particles graze a stopping corner (skipped)")
@@ -175,6 +183,81 @@ def test_columns_without_terms(mode: str, how: str) -> None:
             np.testing.assert_array_equal(expected, 0.0, err_msg=name)
         else:
             assert np.ptp(got) > 0.1, name  # the other kind of term is still there
+
+
+# A segmenter that calls most doors "wall", and a row for the class without cells,
+# which must change nothing.
+CONFUSION = {
+    "door": {"door": 0.3, "wall": 0.6, "window": 0.05},
+    "wall": {"wall": 0.8, "door": 0.1, "window": 0.05},
+    "pillar": {"wall": 0.5},
+}
+
+
+@pytest.mark.parametrize("mode", ["range-label", "range-combined", "rays"])
+def test_label_confusion_matches_oracle(mode: str) -> None:
+    """With ``label_confusion`` a label term sums the Gaussians of every true class,
+    each weighted by P(observed | true): engine and oracle agree, and the scores differ
+    from the paper's model on the same scan."""
+    import dataclasses
+
+    settings = dataclasses.replace(SETTINGS, label_confusion=CONFUSION)
+    params = jax.device_put(make_params(settings, REPORT.class_names, RANGE_MAX, np.array(OFFSET)))
+    ids = {name: cid for cid, name in MAP.classes.items()}
+    setup = dataclasses.replace(
+        SETUP,
+        confusion={ids[t]: {ids[o]: p for o, p in row.items()} for t, row in CONFUSION.items()},
+    )
+    for seed in range(2):
+        poses, (label, range_) = random_particles(seed), random_scan(seed)
+        confused = compare(mode, "product", poses, label, range_, params, setup)
+        plain = compare(mode, "product", poses, label, range_)
+        assert np.abs(confused - plain).max() > 0.1
+
+
+def test_label_confusion_defaults_to_the_identity() -> None:
+    """No ``label_confusion`` (or one that names every class as itself) is the paper's
+    model: the same beam tables to the bit."""
+    from sedar_jax.pf.sensors import beam_tables
+
+    names = REPORT.class_names
+    identity = {name: {name: 1.0} for name in names}
+    explicit = make_params(Settings(label_confusion=identity), names, RANGE_MAX)
+    default = make_params(Settings(), names, RANGE_MAX)
+    np.testing.assert_array_equal(default.label_confusion, np.eye(len(names)))
+    np.testing.assert_array_equal(explicit.label_confusion, default.label_confusion)
+    config = FilterConfig(mode="range-label")
+    a = beam_tables(FIELDS, jax.device_put(explicit), config).score
+    b = beam_tables(FIELDS, jax.device_put(default), config).score
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # stored as [observed, true]
+    matrix = make_params(Settings(label_confusion=CONFUSION), names, RANGE_MAX).label_confusion
+    slot = {name: i for i, name in enumerate(names)}
+    assert matrix[slot["wall"], slot["door"]] == pytest.approx(0.6)
+    assert matrix[slot["door"], slot["door"]] == pytest.approx(0.3)
+    assert matrix[slot["window"], slot["window"]] == 1.0  # not given: observed as itself
+
+
+def test_label_confusion_forgives_a_door_seen_as_wall() -> None:
+    """A "wall" label on a door cell is penalised by the paper's model; with a
+    segmenter known to call doors "wall", the same beam scores almost as a wall hit."""
+    from sedar_jax.pf.sensors import beam_tables
+
+    names = REPORT.class_names
+    slot = {name: i for i, name in enumerate(names)}
+    config = FilterConfig(mode="range-label")
+    door_cell = np.flatnonzero(MAP.labels.reshape(-1) == tiny_maps.DOOR)[2]  # inside the door span
+    wall_cell = np.flatnonzero(MAP.labels.reshape(-1) == tiny_maps.WALL)[0]
+    scores = {}
+    for name, confusion in (("paper", {}), ("confused", CONFUSION)):
+        params = jax.device_put(make_params(Settings(label_confusion=confusion), names, RANGE_MAX))
+        table = np.asarray(beam_tables(FIELDS, params, config).score)[slot["wall"]]
+        scores[name] = (table[door_cell], table[wall_cell])
+    door_paper, wall_paper = scores["paper"]
+    door_confused, wall_confused = scores["confused"]
+    assert door_paper < wall_paper - 0.1
+    assert door_confused > door_paper + 0.1
+    assert wall_confused - door_confused < wall_paper - door_paper
 
 
 def _mixture(d: float, sigma: float) -> float:

@@ -338,6 +338,13 @@ def test_tum_not_text(tmp_path: Path) -> None:
         ({"sigma_label": [1]}, "sigma_label", "mapping"),
         ({"sigma_label": {"wall": -1}}, "sigma_label.wall", "> 0"),
         ({"sigma_label": {"wall": float("inf")}}, "sigma_label.wall", "finite"),
+        ({"label_confusion": [1]}, "label_confusion", "mapping"),
+        ({"label_confusion": {"door": 0.5}}, "label_confusion.door", "mapping"),
+        ({"label_confusion": {"door": {"wall": 1.5}}}, "label_confusion.door.wall", "[0, 1]"),
+        ({"label_confusion": {"door": {"wall": float("nan")}}}, "label_confusion.door.wall", "[0, 1]"),
+        ({"label_confusion": {"door": {"wall": "most"}}}, "label_confusion.door.wall", "[0, 1]"),
+        ({"label_confusion": {"door": {"wall": 10**400}}}, "label_confusion.door.wall", "[0, 1]"),
+        ({"label_confusion": {"door": {"wall": 0.7, "door": 0.5}}}, "label_confusion.door", "more than 1"),
         ({"odom_jump_d": 0}, "odom_jump_d", "> 0"),
         ({"amcl": {"ros__parameters": [1]}}, "amcl.ros__parameters", "mapping"),
     ],
@@ -347,6 +354,19 @@ def test_bad_settings(mapping: dict, field: str, problem: str) -> None:
         settings_from_mapping(mapping, "my.yaml")
     assert info.value.field == field
     one_line_error(info.value, "my.yaml", problem)
+
+
+@pytest.mark.parametrize(
+    "confusion", [{"stairs": {"wall": 0.5}}, {"door": {"stairs": 0.5}}], ids=["true class", "observed class"]
+)
+def test_label_confusion_names_a_class_the_map_lacks(confusion: dict) -> None:
+    from sedar_jax.config import make_params
+
+    settings = settings_from_mapping({"label_confusion": confusion}, "my.yaml")
+    with pytest.raises(InputError) as info:
+        make_params(settings, ("wall", "door", "window"), range_max=4.5)
+    assert info.value.field == "label_confusion"
+    assert "stairs" in str(info.value) and "\n" not in str(info.value)
 
 
 def test_nav2_params_file_accepted(tmp_path: Path) -> None:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -117,6 +118,22 @@ def _mixture(distance: Array, sigma: Array, params: FilterParams) -> Array:
     return params.z_hit * _gauss(distance, sigma) + params.z_rand / params.range_max
 
 
+def _label_mixture(distance: Array, sigma: Array, present: Array, params: FilterParams) -> Array:
+    """f32[L, M] likelihood of observing each class slot at M places, from f32[L, M]
+    capped distances (m) to each slot's cells, the f32[L, 1] sigmas and which slots
+    have cells (bool[L]).
+
+    The hit term weighs each true class's Gaussian by how often the segmenter names it
+    so: ``z_hit * sum_t C[o, t] exp(-d_t^2 / 2 sigma_t^2) + z_rand / range_max``, C =
+    ``params.label_confusion``. With C the identity (the default) this is AMCL's mixture
+    on the observed class's own field, the paper's model.
+    """
+    # A class without cells is nobody's true class: its field says nothing.
+    near = jnp.where(present[:, None], _gauss(distance, sigma), 0.0)
+    seen = jnp.matmul(params.label_confusion, near, precision=jax.lax.Precision.HIGHEST)
+    return params.z_hit * seen + params.z_rand / params.range_max
+
+
 def beam_tables(fields: MapFields, params: FilterParams, config: FilterConfig) -> BeamTables:
     """The :class:`BeamTables` of ``config.mode`` (cost: layers x H x W mixtures)."""
     cap = params.max_dist
@@ -129,7 +146,8 @@ def beam_tables(fields: MapFields, params: FilterParams, config: FilterConfig) -
         num_slots = fields.label_dist.shape[0]
         sigma = label_sigmas(fields, params)[:, None]
         lbl = jnp.minimum(fields.label_dist.reshape(num_slots, -1), cap)
-        p_lbl = jnp.concatenate([_mixture(lbl, sigma, params), _mixture(cap, sigma, params)], axis=1)
+        lbl = jnp.concatenate([lbl, jnp.full((num_slots, 1), cap)], axis=1)  # + a miss
+        p_lbl = _label_mixture(lbl, sigma, fields.label_present, params)
         if config.mode == "range-combined":
             p_lbl = params.w_occ * p_occ + params.w_lbl * p_lbl
         p = jnp.concatenate([p_lbl, p_occ], axis=0)

@@ -145,6 +145,23 @@ def test_params_axes_batch_only_the_swept_leaves(workdir: Path) -> None:
     assert isinstance(axes, FilterParams)
 
 
+def test_a_label_confusion_axis_batches_the_matrix(workdir: Path) -> None:
+    """Whole mappings are grid values too: two label models, one program, only the
+    confusion matrix batched."""
+    doors_as_walls = {"door": {"door": 0.5, "wall": 0.4}}
+    spec = parse_spec({**SPEC, "grid": {"label_confusion": [{}, doors_as_walls]}}, "s", workdir)
+    cells = plan_cells(spec)
+    assert len({c.cell_id for c in cells}) == len(cells) == 4
+    assert len(group_cells(cells)) == 1
+    seq = curved_run()
+    loc = Localiser.for_sequence(seq, "range-label", cells[0].settings, fixed_particles=True)
+    params = [cell_params(c.settings, loc.report.class_names, seq) for c in cells]
+    axes = params_axes_of(params)
+    assert {name for name, ax in axes._asdict().items() if ax == 0} == {"label_confusion"}
+    totals = sorted(float(p.label_confusion.sum()) for p in params)
+    np.testing.assert_allclose(totals, [2.9, 2.9, 3.0, 3.0], rtol=1e-6)
+
+
 def test_batched_cells_equal_one_by_one_runs(workdir: Path, local_rows: list[dict[str, str]]) -> None:
     """Each lane of the vmapped program is the Localiser's own run for that seed."""
     spec = load_spec(workdir / "tiny.yaml")

@@ -416,7 +416,11 @@ def _cmd_segment(args: argparse.Namespace) -> int:
     import segmentation  # torch is loaded only here
 
     segmentation.segment_sequence(
-        args.sequence, weights=args.weights, batch_size=args.batch_size, progress=not args.quiet
+        args.sequence,
+        weights=args.weights,
+        batch_size=args.batch_size,
+        progress=not args.quiet,
+        floor_range_max=args.floor_range,
     )
     return 0
 
@@ -495,6 +499,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sequence")
     p.add_argument("--weights", help="state_dict file (default: the shipped weights)")
     p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument(
+        "--floor-range",
+        type=float,
+        nargs="?",
+        const=8.0,
+        default=None,
+        metavar="MAX_M",
+        help="ranges from where the network's floor ends (camera.yaml's height_m, horizontal axis) "
+        "for columns without depth, up to MAX_M (default 8 m): range modes from RGB alone",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_segment)
 

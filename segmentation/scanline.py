@@ -6,6 +6,10 @@ sensor's height. A single row is brittle (a one-pixel slip of the segmentation f
 column), so the label is a vote over a band of rows around ``cy`` in which floor and
 ceiling do not vote. Bearings follow the dataset spec, atan2(cx - u, fx); the range is the
 z-depth over cos(bearing).
+
+Without depth, a range can still come from the image (:func:`floor_line_range`): the
+floor is a plane ``height_m`` below a horizontal optical axis, so the row where a column's
+floor ends fixes the distance to the surface standing on it.
 """
 
 from __future__ import annotations
@@ -89,3 +93,32 @@ def extract_scanline(
             z[any_valid] = np.nanmedian(d[:, any_valid], axis=0)
         rng = (z / np.cos(bearing.astype(np.float64))).astype(np.float32)
     return label, bearing.astype(np.float32), rng
+
+
+def floor_line_range(label_image: np.ndarray, camera: Camera, floor_id: int = 4) -> np.ndarray:
+    """f32[W] planar range (m) per column from where the floor ends (ground-plane constraint).
+
+    A column's floor is the run of ``floor_id`` pixels up from the bottom row; the
+    surface it meets stands at the boundary above the run's top pixel, ``v = top - 0.5``
+    in pixel-centre coordinates. With the optical axis horizontal at ``camera.height_m``
+    above the floor, that boundary is at depth ``z = height_m * fy / (v - cy)``, and the
+    planar range is ``z / cos(bearing)``. The error grows with distance: one pixel of
+    boundary is ``z / (v - cy)`` of depth (at 160 x 120, 7 % at 10 m).
+
+    NaN where the bottom row is not floor (furniture in front, a look at a wall from
+    close up) or the floor reaches the horizon.
+
+    Args:
+        label_image: u8[H, W] class ids per pixel.
+        camera: intrinsics and mounting height.
+        floor_id: the floor's id in ``label_image``.
+    """
+    label_image = np.asarray(label_image)
+    if label_image.shape != (camera.height, camera.width):
+        raise ValueError(f"label image is {label_image.shape}, camera is {(camera.height, camera.width)}")
+    floor_from_bottom = np.cumprod(label_image[::-1] == floor_id, axis=0).sum(axis=0)  # i64[W] rows
+    below_horizon = (camera.height - floor_from_bottom - 0.5) - camera.cy  # pixels
+    valid = (floor_from_bottom > 0) & (below_horizon > 0)
+    depth = camera.height_m * camera.fy / np.where(valid, below_horizon, 1.0)
+    planar = depth / np.cos(camera.bearings().astype(np.float64))
+    return np.where(valid, planar, np.nan).astype(np.float32)

@@ -6,6 +6,11 @@ the ``label``, ``bearing`` and ``range`` arrays of ``sequence.npz`` atomically (
 temporary file renamed over the old one), keeping every other array. Network classes
 are mapped to the sequence's ids by *name* (``classes`` in ``map.yaml``): a map without
 a ``window`` class gets 0 where the network sees a window.
+
+``floor_range_max``: ranges for an RGB-only camera. A column without a valid depth
+(no ``depth/``, or outside the depth sensor's range) gets the floor-line range of the
+network's own floor (:func:`segmentation.scanline.floor_line_range`) when it is below
+``floor_range_max`` metres, and ``range_max`` becomes at least ``floor_range_max``.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from sedar_jax.io.maps import parse_classes
 from sedar_jax.io.yaml_file import read_yaml_mapping
 from segmentation.camera import Camera, load_camera
 from segmentation.render import CEILING, CLASS_NAMES, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
-from segmentation.scanline import DEFAULT_BAND, extract_scanline
+from segmentation.scanline import DEFAULT_BAND, extract_scanline, floor_line_range
 from segmentation.weights_io import load_model
 
 
@@ -124,6 +129,7 @@ def segment_sequence(
     device: str | torch.device | None = None,
     progress: bool = True,
     band: int = DEFAULT_BAND,
+    floor_range_max: float | None = None,
 ) -> dict:
     """Rewrite ``label``, ``bearing`` and ``range`` of ``sequence.npz`` from the camera frames.
 
@@ -135,6 +141,8 @@ def segment_sequence(
         device: torch device (default: CUDA if available, else CPU).
         progress: print progress to stderr.
         band: horizon band height for the scanline vote, pixels.
+        floor_range_max: metres; fill the ranges that depth does not give from the floor
+            line (see the module docstring), up to this range. None: depth only.
 
     Returns:
         Summary: frames, columns, seconds, frames per second, device, count of each label id.
@@ -148,6 +156,8 @@ def segment_sequence(
         raise InputError(seq, "", "sequence directory not found")
     if batch_size < 1:
         raise InputError("argument", "batch_size", f"must be >= 1, got {batch_size}")
+    if floor_range_max is not None and not (0.0 < floor_range_max < float("inf")):
+        raise InputError("argument", "floor_range", f"must be a finite range > 0 m, got {floor_range_max}")
     camera, _ = load_camera(seq / "camera.yaml")
     lut = map_class_lut(seq / "map.yaml")
     npz_path = seq / "sequence.npz"
@@ -169,6 +179,9 @@ def segment_sequence(
         for j, i in enumerate(range(start, stop)):
             depth = read_depth(depth_paths[i], camera) if depth_paths is not None else None
             lab, bearing, rng = extract_scanline(pred[j], camera, depth, band=band, ignore=(FLOOR, CEILING))
+            if floor_range_max is not None:
+                floor = floor_line_range(pred[j], camera, FLOOR)
+                rng = np.where(np.isnan(rng) & (floor < floor_range_max), floor, rng)
             labels[i] = lut[lab]
             ranges[i] = rng
         if progress:
@@ -182,6 +195,8 @@ def segment_sequence(
     arrays["range"] = ranges
     if "range_max" not in arrays:
         arrays["range_max"] = np.float32(camera.range_max)
+    if floor_range_max is not None:
+        arrays["range_max"] = np.float32(max(float(arrays["range_max"]), floor_range_max))
     atomic_write_with(npz_path, lambda handle: np.savez_compressed(handle, **arrays))
     ids, counts = np.unique(labels, return_counts=True)
     return {

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -331,3 +332,69 @@ def test_scanline_confusion_becomes_the_filters_label_confusion(tmp_path):
     path = tmp_path / "confusion.yaml"
     write_confusion_yaml(str(path), {"frames": 3, "label_confusion": rows}, {"weights": "test"})
     assert load_settings(path).label_confusion == rows
+
+
+def test_floor_line_range_hand_made():
+    """z = height_m * fy / (v - cy), v the boundary above the top pixel of the bottom
+    floor run; NaN without floor at the bottom or with floor up to the horizon."""
+    from segmentation.scanline import floor_line_range
+
+    camera = Camera(width=4, height=9, fx=3.0, fy=3.0, cx=1.5, cy=4.0, height_m=1.2)
+    img = np.full((9, 4), WALL, np.uint8)
+    img[6:, 0] = FLOOR  # top floor pixel 6: boundary 5.5, 1.5 px below the horizon
+    img[5:8, 1] = FLOOR  # bottom row is furniture
+    img[1] = OTHER
+    img[4:, 2] = FLOOR  # floor up to the horizon row
+    img[8, 3], img[5, 3] = FLOOR, FLOOR  # a floor pixel above a wall one does not count
+    rng = floor_line_range(img, camera, FLOOR)
+    bearing = camera.bearings()
+    assert rng.dtype == np.float32 and rng.shape == (4,)
+    np.testing.assert_allclose(rng[0], 1.2 * 3.0 / 1.5 / math.cos(bearing[0]), rtol=1e-6)
+    assert np.isnan(rng[1]) and np.isnan(rng[2])
+    np.testing.assert_allclose(rng[3], 1.2 * 3.0 / 3.5 / math.cos(bearing[3]), rtol=1e-6)
+
+
+def test_floor_line_range_matches_raycast(building):
+    """On clean renders the floor line gives the planar distance to the surface in each
+    column: within a pixel's worth of depth up to 6 m."""
+    from segmentation.scanline import floor_line_range
+
+    camera = Camera.kinect()
+    rng = np.random.default_rng(4)
+    style = random_style(building, rng, camera.height_m, furniture=False)
+    rel = []
+    for pose in sample_poses(building, rng, 3):
+        frame = render_frame(building, tuple(pose), camera, style)
+        got = floor_line_range(frame.labels, camera, FLOOR)
+        for u in range(0, camera.width, 4):
+            dist, _ = oracle_ray(building, pose, float(camera.bearings()[u]))
+            if np.isfinite(got[u]) and dist < 6.0:
+                rel.append(abs(got[u] - dist) / dist)
+    assert len(rel) > 60
+    assert np.median(rel) < 0.03 and np.quantile(rel, 0.9) < 0.1
+
+
+def test_segment_sequence_floor_range_without_depth(tmp_path, building):
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip("no shipped weights")
+    from segmentation.segment import segment_sequence
+
+    seq, camera = _sequence(tmp_path, building, num_frames=3)
+    depth = [
+        cv2.imread(str(p), cv2.IMREAD_UNCHANGED) / camera.depth_scale
+        for p in sorted((seq / "depth").iterdir())
+    ]
+    shutil.rmtree(seq / "depth")
+    segment_sequence(seq, batch_size=3, progress=False, floor_range_max=8.0)
+    out = np.load(seq / "sequence.npz")
+    ranges = out["range"]
+    assert float(out["range_max"]) == 8.0  # was 4.5: the floor ranges must carry terms
+    assert np.isfinite(ranges).mean() > 0.3 and np.nanmax(ranges) < 8.0
+    # against the renderer's depth (valid 0.5-4.5 m) at the horizon, where both exist
+    row = round(camera.cy)
+    truth = np.stack([d[row] for d in depth]) / np.cos(camera.bearings())[None, :]
+    both = np.isfinite(ranges) & (truth > 0)
+    assert both.sum() > 50
+    assert np.median(np.abs(ranges[both] - truth[both]) / truth[both]) < 0.15
+    with pytest.raises(InputError, match="floor_range"):
+        segment_sequence(seq, progress=False, floor_range_max=-1.0)

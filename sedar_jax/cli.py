@@ -154,7 +154,7 @@ def localise(
 
     from sedar_jax.api import Localiser, enable_compilation_cache
     from sedar_jax.config import settings_to_dict
-    from sedar_jax.io.atomic import atomic_write_text
+    from sedar_jax.io.atomic import atomic_write_text, check_writable
     from sedar_jax.io.sequence import load_sequence
     from sedar_jax.io.tum import write_tum
     from sedar_jax.progress import Progress
@@ -165,6 +165,9 @@ def localise(
         raise InputError("argument", "--init", f"expected global or room, got {init!r}")
     if Path(out).is_dir():
         raise InputError("argument", "--out", f"{out} is a directory; expected the estimate's TUM file name")
+    problem = check_writable(out)
+    if problem is not None:
+        raise InputError("argument", "--out", f"cannot write {out}: {problem}")
     enable_compilation_cache()
     seq = sequence if sequence is not None else load_sequence(sequence_dir)
     lo, hi, fixed = parse_particles(particles, init)

@@ -106,6 +106,8 @@ def load_camera(path: str | Path) -> tuple[Camera, dict[int, str]]:
         raise InputError(path, "image_classes", f"expected a mapping of id to name, got {raw!r}")
     image_classes: dict[int, str] = {}
     for key, name in raw.items():
+        if isinstance(key, str) and key.strip().isdigit():  # `"4": floor`, as map.yaml's classes allow
+            key = int(key)
         if (
             isinstance(key, bool)
             or not isinstance(key, int)

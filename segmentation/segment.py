@@ -27,7 +27,7 @@ import torch
 
 from sedar_jax.errors import InputError
 from sedar_jax.io.atomic import atomic_write_with
-from sedar_jax.io.maps import parse_classes
+from sedar_jax.io.maps import parse_classes, quiet_imread
 from sedar_jax.io.yaml_file import read_yaml_mapping
 from segmentation.camera import Camera, load_camera
 from segmentation.render import CEILING, CLASS_NAMES, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
@@ -61,7 +61,7 @@ def _frame_paths(folder: Path, num_frames: int) -> list[Path]:
 
 def read_rgb(path: Path, camera: Camera) -> np.ndarray:
     """u8[H, W, 3] RGB of one frame; InputError if unreadable or the wrong size/type."""
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = quiet_imread(path, cv2.IMREAD_UNCHANGED)
     if image is None:
         raise InputError(path, "", "cannot decode image (missing, corrupt or not a PNG)")
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] not in (3, 4):
@@ -77,7 +77,7 @@ def read_rgb(path: Path, camera: Camera) -> np.ndarray:
 
 def read_depth(path: Path, camera: Camera) -> np.ndarray:
     """f32[H, W] z-depth in metres (0 = invalid) of one 16-bit depth PNG."""
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = quiet_imread(path, cv2.IMREAD_UNCHANGED)
     if image is None:
         raise InputError(path, "", "cannot decode image (missing, corrupt or not a PNG)")
     if image.dtype != np.uint16 or image.ndim != 2:

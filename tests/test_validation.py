@@ -92,7 +92,7 @@ MAP_CASES: dict[str, tuple[Callable[[dict], None], str, str]] = {
     "thresholds swapped": (
         lambda d: d.update(free_thresh=0.7, occupied_thresh=0.2),
         "free_thresh",
-        "free_thresh < occupied_thresh",
+        "free_thresh <= occupied_thresh",
     ),
     "threshold above 1": (lambda d: d.update(occupied_thresh=1.5), "free_thresh", "<= 1"),
     "negate 2": (lambda d: d.update(negate=2), "negate", "0 or 1"),
@@ -223,8 +223,8 @@ SEQUENCE_CASES: dict[str, tuple[Callable[[dict], None], str, str]] = {
     "odom bool": (_edit(odom=np.zeros((T, 3), bool)), "odom", "dtype"),
     "bearing 2-D": (_edit(bearing=np.zeros((K, 1), np.float32)), "bearing", "shape"),
     "bearing empty": (_edit(bearing=np.zeros(0, np.float32)), "bearing", "K = 0"),
-    "bearing degrees": (_edit(bearing=np.linspace(30, -30, K)), "bearing", "(-pi, pi]"),
-    "bearing -pi": (_edit(bearing=np.array([-np.pi, 0, 0.1, 0.2])), "bearing", "(-pi, pi]"),
+    "bearing degrees": (_edit(bearing=np.linspace(30, -30, K)), "bearing", "degrees"),
+    "bearing past 2 pi": (_edit(bearing=np.array([6.3, 0, 0.1, 0.2])), "bearing", "within 2 pi"),
     "bearing NaN": (_edit(bearing=np.array([0, np.nan, 0.1, 0.2])), "bearing", "non-finite"),
     "label K mismatch": (_edit(label=np.zeros((T, K + 1), np.uint8)), "label", "(T, K) = (5, 4)"),
     "label T mismatch": (_edit(label=np.zeros((T - 1, K), np.uint8)), "label", "(T, K)"),
@@ -258,13 +258,29 @@ def test_valid_sequence_loads(tmp_path: Path) -> None:
     assert seq.num_frames == T and seq.num_columns == K
 
 
-@pytest.mark.parametrize("content", [b"", b"not a zip", b"PK\x03\x04broken"])
-def test_corrupt_npz(tmp_path: Path, content: bytes) -> None:
+def test_bearings_in_0_to_2pi_are_the_same_scan(tmp_path: Path) -> None:
+    """The spec sets no range for bearings: [0, 2 pi) and (-pi, pi] writers agree."""
+    arrays = valid_arrays()
+    arrays["bearing"] = np.array([np.pi, -np.pi, 0.3, -0.3], np.float64)[:K]
+    reference = load_sequence(write_sequence(tmp_path / "a", arrays)).bearing
+    arrays["bearing"] = np.mod(arrays["bearing"], 2 * np.pi)
+    wrapped = load_sequence(write_sequence(tmp_path / "b", arrays)).bearing
+    assert wrapped.dtype == np.float32
+    np.testing.assert_allclose(np.cos(wrapped), np.cos(reference), atol=1e-6)
+    np.testing.assert_allclose(np.sin(wrapped), np.sin(reference), atol=1e-6)
+    assert np.all((wrapped > -np.float32(np.pi)) & (wrapped <= np.float32(np.pi)))
+
+
+@pytest.mark.parametrize(
+    "content, problem",
+    [(b"", "not an .npz"), (b"not a zip", "not an .npz"), (b"PK\x03\x04broken", "cannot read")],
+)
+def test_corrupt_npz(tmp_path: Path, content: bytes, problem: str) -> None:
     write_sequence(tmp_path)
     (tmp_path / NPZ_FILE).write_bytes(content)
     with pytest.raises(InputError) as info:
         load_sequence(tmp_path)
-    one_line_error(info.value, NPZ_FILE, "cannot read")
+    one_line_error(info.value, NPZ_FILE, problem)
 
 
 def test_groundtruth_length_mismatch(tmp_path: Path) -> None:

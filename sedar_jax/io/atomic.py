@@ -51,3 +51,19 @@ def atomic_write_with(path: str | Path, writer: Callable[[IO], None], mode: str 
     """Call ``writer(handle)`` on a temporary file, then rename it over ``path``."""
     with atomic_open(path, mode) as handle:
         writer(handle)
+
+
+def check_writable(path: str | Path) -> str | None:
+    """Why ``path`` could not be written atomically (its directory missing and not
+    creatable, read-only, or not a directory), or None if it can. Creates the directory
+    and a temporary file in it, then removes the file: a long run checks its output
+    first instead of failing after the work."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".check", dir=path.parent)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        return exc.strerror or exc.__class__.__name__
+    return None

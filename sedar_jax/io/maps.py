@@ -176,21 +176,82 @@ def _read_image(yaml_path: Path, key: str, name: object) -> tuple[Path, np.ndarr
     if not isinstance(name, str) or not name:
         raise _fail(yaml_path, key, f"expected a file name, got {_short(name)}")
     image_path = Path(name) if Path(name).is_absolute() else yaml_path.parent / name
+    if image_path.is_dir():
+        raise _fail(yaml_path, key, f"image {image_path} is a directory, not a file")
     if not image_path.is_file():
         raise _fail(yaml_path, key, f"image file {image_path} not found")
-    image = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
+    image = quiet_imread(image_path, cv2.IMREAD_UNCHANGED)
     if image is None or image.size == 0:
         raise _fail(image_path, "", "cannot decode image (corrupt or unsupported format)")
     return image_path, image
 
 
+def quiet_imread(path: Path, flags: int) -> np.ndarray | None:
+    """``cv2.imread`` without OpenCV's own decoder messages on stderr (the caller
+    reports a bad image in one line); None when the file cannot be decoded."""
+    logging = cv2.utils.logging
+    level = logging.getLogLevel()
+    logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+    try:
+        return cv2.imread(str(path), flags)
+    finally:
+        logging.setLogLevel(level)
+
+
+def _is_palette_png(path: Path) -> bool:
+    """A PNG whose IHDR colour type is 3 (indexed colour)."""
+    with open(path, "rb") as handle:
+        head = handle.read(26)
+    return head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and head[25] == 3
+
+
+def _read_label_image(yaml_path: Path, name: object) -> tuple[Path, np.ndarray]:
+    """The class-id image. An indexed (palette) PNG holds its ids as palette indices,
+    which OpenCV would expand to colours, so those are read with Pillow."""
+    image_path, image = _read_image(yaml_path, "labels", name)
+    if _is_palette_png(image_path):
+        from PIL import Image
+
+        with Image.open(image_path) as indexed:
+            image = np.asarray(indexed.convert("P") if indexed.mode != "P" else indexed, np.uint8)
+    return image_path, image
+
+
+def _pnm_maxval(path: Path) -> int | None:
+    """The maxval of a binary or ASCII PGM/PPM header (P2, P3, P5, P6), else None.
+
+    OpenCV returns a PGM's samples unscaled, so a map with maxval 100 must be divided
+    by 100, not 255, to read its white as free.
+    """
+    with open(path, "rb") as handle:
+        head = handle.read(1024)
+    if head[:2] not in (b"P2", b"P3", b"P5", b"P6"):
+        return None
+    tokens: list[bytes] = []
+    for line in head[2:].split(b"\n"):
+        tokens += line.split(b"#", 1)[0].split()
+        if len(tokens) >= 3:
+            break
+    try:
+        return int(tokens[2])
+    except (IndexError, ValueError):
+        return None
+
+
 def occupancy_from_image(
-    image: np.ndarray, negate: bool, occupied_thresh: float, free_thresh: float, mode: str
+    image: np.ndarray,
+    negate: bool,
+    occupied_thresh: float,
+    free_thresh: float,
+    mode: str,
+    max_value: float | None = None,
 ) -> np.ndarray:
     """map_server's pixel -> OccupancyGrid conversion (i8[H, W]).
 
     Colour images are averaged over their colour channels; a fully transparent pixel
-    (alpha 0) is unknown in trinary and scale modes, as map_server does.
+    (alpha 0) is unknown in trinary and scale modes, as map_server does. ``max_value``
+    is white (default: 255, or 65535 for 16-bit images; a PGM's own maxval). In ``raw``
+    mode a value (on the 0-255 scale) outside 0-100 is unknown, as in nav2's map_io.
     """
     alpha = None
     if image.ndim == 3:
@@ -200,14 +261,16 @@ def occupancy_from_image(
         value = image.astype(np.float64).mean(axis=2)
     else:
         value = image.astype(np.float64)
-    max_value = 65535.0 if image.dtype == np.uint16 else 255.0
+    if max_value is None:
+        max_value = 65535.0 if image.dtype == np.uint16 else 255.0
     if mode == "raw":
-        return np.clip(value, -128, 127).astype(np.int8)
+        raw = np.round(value * (255.0 / max_value))
+        return np.where((raw >= 0) & (raw <= 100), raw, UNKNOWN).astype(np.int8)
     occ = value / max_value if negate else (max_value - value) / max_value
     grid = np.full(value.shape, UNKNOWN, np.int8)
     grid[occ > occupied_thresh] = OCCUPIED
     grid[occ < free_thresh] = FREE
-    if mode == "scale":
+    if mode == "scale" and occupied_thresh > free_thresh:  # equal thresholds: nothing between
         between = (occ <= occupied_thresh) & (occ >= free_thresh)
         ratio = (occ[between] - free_thresh) / (occupied_thresh - free_thresh)
         grid[between] = np.clip(np.floor(99 * ratio), 1, 99).astype(np.int8)
@@ -235,11 +298,11 @@ def load_map(path: str | Path) -> SemanticMap:
         raise _fail(path, "negate", f"expected 0 or 1, got {_short(negate_raw)}")
     occupied_thresh = _number(path, data, "occupied_thresh", 0.65)
     free_thresh = _number(path, data, "free_thresh", 0.196)
-    if not 0.0 <= free_thresh < occupied_thresh <= 1.0:
+    if not 0.0 <= free_thresh <= occupied_thresh <= 1.0:
         raise _fail(
             path,
             "free_thresh",
-            f"need 0 <= free_thresh < occupied_thresh <= 1, got {free_thresh} and {occupied_thresh}",
+            f"need 0 <= free_thresh <= occupied_thresh <= 1, got {free_thresh} and {occupied_thresh}",
         )
     mode = data.get("mode", "trinary")
     if mode not in _MODES:
@@ -248,11 +311,14 @@ def load_map(path: str | Path) -> SemanticMap:
     image_path, image = _read_image(path, "image", data["image"])
     if image.ndim == 3 and image.shape[2] not in (3, 4):
         raise _fail(image_path, "", f"unsupported channel count {image.shape[2]}")
-    occupancy = occupancy_from_image(image, bool(negate_raw), occupied_thresh, free_thresh, mode)
+    maxval = _pnm_maxval(image_path)
+    occupancy = occupancy_from_image(
+        image, bool(negate_raw), occupied_thresh, free_thresh, mode, None if maxval is None else float(maxval)
+    )
 
     classes = parse_classes(path, data.get("classes"))
     if "labels" in data:
-        labels_path, labels = _read_image(path, "labels", data["labels"])
+        labels_path, labels = _read_label_image(path, data["labels"])
         if labels.ndim != 2 or labels.dtype != np.uint8:
             raise _fail(labels_path, "", "label image must be 8-bit single-channel class ids")
         if labels.shape != occupancy.shape:

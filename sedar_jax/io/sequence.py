@@ -12,8 +12,10 @@ What ``load_sequence`` accepts beyond the letter of the spec, and what it refuse
 * ``range``: NaN means "no range for this column"; ``+inf`` is read as NaN too (many
   drivers report "nothing within range" as inf); a negative range (``-inf`` included)
   is an error.
-* ``bearing`` must lie in (-pi, pi] (checked after the cast to float32, with pi
-  rounded to float32, so a float32 writer's ``np.float32(np.pi)`` is accepted).
+* ``bearing``: radians in any of the usual conventions, (-pi, pi] or [0, 2 pi) (the
+  spec sets no range); values within 2 pi of 0 are wrapped to (-pi, pi] (pi rounded to
+  float32, so a float32 writer's ``np.float32(np.pi)`` stays pi). Beyond 2 pi is an
+  error: such a scan is almost surely in degrees.
 * ``sensor_offset`` is optional (zeros when absent). Keys the spec does not name are
   ignored, so a newer writer can add some.
 * ``groundtruth.tum`` is optional; when present its stamps must equal ``stamp`` within
@@ -172,12 +174,16 @@ def validate_arrays(
         raise InputError(source, "bearing", "the scan is empty (K = 0)")
     _finite(source, "bearing", bearing)
     b64 = bearing.astype(np.float64)
-    outside = (b64 <= -_PI_F32) | (b64 > _PI_F32)
+    outside = np.abs(b64) > 2.0 * _PI_F32
     if np.any(outside):
         first = int(np.argmax(outside))
         raise InputError(
-            source, "bearing", f"bearings must be radians in (-pi, pi], column {first} is {b64[first]!r}"
+            source,
+            "bearing",
+            f"bearings must be radians within 2 pi of 0 (degrees?), column {first} is {float(b64[first])!r}",
         )
+    turns = np.where(b64 > _PI_F32, -1.0, np.where(b64 <= -_PI_F32, 1.0, 0.0))
+    bearing = (b64 + turns * 2.0 * math.pi).astype(np.float32)
 
     label = _as_numeric(source, "label", arrays["label"], np.uint8, integer=True)
     _shape(source, "label", label, (num_frames, num_columns), "(T, K)")
@@ -221,7 +227,11 @@ def validate_arrays(
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
-        raise InputError(path, "", "file not found")
+        raise InputError(path, "", "is a directory, not a file" if path.is_dir() else "file not found")
+    with open(path, "rb") as handle:
+        magic = handle.read(6)
+    if magic[:4] != b"PK\x03\x04" and magic[:6] != b"\x93NUMPY" and magic[:4] != b"PK\x05\x06":
+        raise InputError(path, "", "not an .npz archive (no zip signature)")
     try:
         loaded = np.load(path, allow_pickle=False)
     except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError) as exc:

@@ -175,7 +175,7 @@ BAD_CASES = {
     "odom inf": ("odom", _poke("odom", (2, 1), np.inf)),
     "bearing NaN": ("bearing", _poke("bearing", 0, np.nan)),
     "bearing in degrees": ("bearing", _set("bearing", np.linspace(29, -29, K).astype(np.float32))),
-    "bearing minus pi": ("bearing", _poke("bearing", 0, -np.pi)),
+    "bearing past 2 pi": ("bearing", _poke("bearing", 0, 7.0)),
     "sensor_offset NaN": ("sensor_offset", _poke("sensor_offset", 2, np.nan)),
     "range_max zero": ("range_max", _set("range_max", np.float32(0.0))),
     "range_max inf": ("range_max", _set("range_max", np.float32(np.inf))),

@@ -213,7 +213,8 @@ def _read_label_image(yaml_path: Path, name: object) -> tuple[Path, np.ndarray]:
         from PIL import Image
 
         with Image.open(image_path) as indexed:
-            image = np.asarray(indexed.convert("P") if indexed.mode != "P" else indexed, np.uint8)
+            if indexed.mode == "P":  # 8-bit indices (1-4 bit palettes are unpacked to 8)
+                image = np.asarray(indexed, np.uint8)
     return image_path, image
 
 

@@ -424,6 +424,7 @@ def _cmd_segment(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         progress=not args.quiet,
         floor_range_max=args.floor_range,
+        from_labels=args.from_labels,
     )
     return 0
 
@@ -511,6 +512,11 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="MAX_M",
         help="ranges from where the network's floor ends (camera.yaml's height_m, horizontal axis) "
         "for columns without depth, up to MAX_M (default 8 m): range modes from RGB alone",
+    )
+    p.add_argument(
+        "--from-labels",
+        action="store_true",
+        help="use the ground-truth labels/ images instead of the network (a perfect segmenter)",
     )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_segment)

@@ -93,6 +93,22 @@ def read_depth(path: Path, camera: Camera) -> np.ndarray:
     return image.astype(np.float32) / np.float32(camera.depth_scale)
 
 
+def read_label_frame(path: Path, camera: Camera) -> np.ndarray:
+    """u8[H, W] class ids of one ``labels/`` ground-truth frame."""
+    image = quiet_imread(path, cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(path, "", "cannot decode image (missing, corrupt or not a PNG)")
+    if image.dtype != np.uint8 or image.ndim != 2:
+        raise InputError(path, "", f"expected 8-bit class ids, got {image.dtype} with shape {image.shape}")
+    if image.shape != (camera.height, camera.width):
+        raise InputError(
+            path,
+            "",
+            f"image is {image.shape[1]}x{image.shape[0]}, camera.yaml says {camera.width}x{camera.height}",
+        )
+    return image
+
+
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise InputError(path, "", "file not found")
@@ -130,6 +146,7 @@ def segment_sequence(
     progress: bool = True,
     band: int = DEFAULT_BAND,
     floor_range_max: float | None = None,
+    from_labels: bool = False,
 ) -> dict:
     """Rewrite ``label``, ``bearing`` and ``range`` of ``sequence.npz`` from the camera frames.
 
@@ -143,6 +160,9 @@ def segment_sequence(
         band: horizon band height for the scanline vote, pixels.
         floor_range_max: metres; fill the ranges that depth does not give from the floor
             line (see the module docstring), up to this range. None: depth only.
+        from_labels: read the ground-truth ``labels/`` images (map ids, with floor and
+            ceiling named in camera.yaml's ``image_classes``) instead of running the
+            network: the same scanlines and floor ranges from a perfect segmenter.
 
     Returns:
         Summary: frames, columns, seconds, frames per second, device, count of each label id.
@@ -158,15 +178,24 @@ def segment_sequence(
         raise InputError("argument", "batch_size", f"must be >= 1, got {batch_size}")
     if floor_range_max is not None and not (0.0 < floor_range_max < float("inf")):
         raise InputError("argument", "floor_range", f"must be a finite range > 0 m, got {floor_range_max}")
-    camera, _ = load_camera(seq / "camera.yaml")
-    lut = map_class_lut(seq / "map.yaml")
+    camera, image_classes = load_camera(seq / "camera.yaml")
     npz_path = seq / "sequence.npz"
     arrays = _read_npz(npz_path)
     T = int(arrays["stamp"].shape[0])
-    rgb_paths = _frame_paths(seq / "rgb", T)
     depth_paths = _frame_paths(seq / "depth", T) if (seq / "depth").exists() else None
-    dev = pick_device(device)
-    model = load_model(weights, dev)
+    if from_labels:
+        frame_paths = _frame_paths(seq / "labels", T)
+        by_name = {name: cid for cid, name in image_classes.items()}
+        if floor_range_max is not None and "floor" not in by_name:
+            raise InputError(seq / "camera.yaml", "image_classes", "names no floor id for the floor ranges")
+        to_map_ids = np.arange(256, dtype=np.uint8)  # labels/ already holds map ids
+        ignore, floor_id, dev = tuple(image_classes), by_name.get("floor", 0), "labels/"
+    else:
+        frame_paths = _frame_paths(seq / "rgb", T)
+        to_map_ids = map_class_lut(seq / "map.yaml")
+        ignore, floor_id = (FLOOR, CEILING), FLOOR
+        dev = pick_device(device)
+        model = load_model(weights, dev)
 
     labels = np.zeros((T, camera.width), np.uint8)
     ranges = np.full((T, camera.width), np.nan, np.float32)
@@ -174,15 +203,17 @@ def segment_sequence(
     t0 = time.time()
     for start in range(0, T, batch_size):
         stop = min(start + batch_size, T)
-        rgb = np.stack([read_rgb(p, camera) for p in rgb_paths[start:stop]])
-        pred = label_images(model, rgb, dev)
+        if from_labels:
+            pred = np.stack([read_label_frame(p, camera) for p in frame_paths[start:stop]])
+        else:
+            pred = label_images(model, np.stack([read_rgb(p, camera) for p in frame_paths[start:stop]]), dev)
         for j, i in enumerate(range(start, stop)):
             depth = read_depth(depth_paths[i], camera) if depth_paths is not None else None
-            lab, bearing, rng = extract_scanline(pred[j], camera, depth, band=band, ignore=(FLOOR, CEILING))
+            lab, bearing, rng = extract_scanline(pred[j], camera, depth, band=band, ignore=ignore)
             if floor_range_max is not None:
-                floor = floor_line_range(pred[j], camera, FLOOR)
+                floor = floor_line_range(pred[j], camera, floor_id)
                 rng = np.where(np.isnan(rng) & (floor < floor_range_max), floor, rng)
-            labels[i] = lut[lab]
+            labels[i] = to_map_ids[lab]
             ranges[i] = rng
         if progress:
             print(

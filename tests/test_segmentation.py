@@ -398,3 +398,25 @@ def test_segment_sequence_floor_range_without_depth(tmp_path, building):
     assert np.median(np.abs(ranges[both] - truth[both]) / truth[both]) < 0.15
     with pytest.raises(InputError, match="floor_range"):
         segment_sequence(seq, progress=False, floor_range_max=-1.0)
+
+
+def test_segment_sequence_from_labels_is_the_ground_truth_scanline(tmp_path, building):
+    """``from_labels``: the labels/ images through the same scanline and floor-line code."""
+    from segmentation.scanline import floor_line_range
+    from segmentation.segment import segment_sequence
+
+    seq, camera = _sequence(tmp_path, building, num_frames=2)
+    shutil.rmtree(seq / "depth")
+    segment_sequence(seq, progress=False, floor_range_max=8.0, from_labels=True)
+    out = np.load(seq / "sequence.npz")
+    _, image_classes = load_camera(seq / "camera.yaml")
+    floor_id = {v: k for k, v in image_classes.items()}["floor"]
+    for i in range(2):
+        truth = cv2.imread(str(seq / "labels" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        expected, _, _ = extract_scanline(truth, camera, ignore=tuple(image_classes))
+        np.testing.assert_array_equal(out["label"][i], expected)
+        floor = floor_line_range(truth, camera, floor_id)
+        expected_range = np.where(floor < 8.0, floor, np.nan).astype(np.float32)
+        np.testing.assert_array_equal(out["range"][i], expected_range)
+    assert set(np.unique(out["label"]).tolist()) <= {0, *building.classes}
+    assert np.isfinite(out["range"]).any() and (out["label"] > 0).any()

@@ -7,6 +7,8 @@ the network's (``sedar segment``), as in docs/RESULTS.md section 5. Prints (JSON
 
 * the confusion of NET's scanline labels against PERFECT's (rows: the simulator's label,
   0 = none, e.g. a surface beyond its 10 m label range; columns: the network's);
+* when NET has ranges (``sedar segment --floor-range``): their error against the exact
+  ray length from the ground-truth pose, on ``--range-samples`` random columns;
 * for each estimate ``EST.tum`` (with ``EST.info.csv`` beside it, from ``sedar
   localise`` on either sequence): the share of frames flagged ``localised``, the share
   of those more than 1 m from the ground truth, and the *scan fit* (share of the
@@ -58,6 +60,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("estimates", nargs="*")
     ap.add_argument("--every", type=int, default=10)
     ap.add_argument("--beams", type=int, default=60)
+    ap.add_argument("--range-samples", type=int, default=600)
     args = ap.parse_args(argv)
     perfect, net = load_sequence(args.perfect), load_sequence(args.net)
     truth, seen = perfect.label.ravel().astype(np.int64), net.label.ravel().astype(np.int64)
@@ -78,6 +81,21 @@ def main(argv: list[str] | None = None) -> None:
     fields, _ = build_fields(semantic_map)
     stop = np.asarray(fields.ray_dist) < 0
     beams = beam_indices(perfect.label.shape[1], args.beams)
+    if np.isfinite(net.range).any():
+        frames_with, columns_with = np.nonzero(np.isfinite(net.range))
+        count = min(args.range_samples, len(frames_with))
+        pick = np.random.default_rng(0).choice(len(frames_with), count, replace=False)
+        relative = []
+        for t, k in zip(frames_with[pick], columns_with[pick], strict=True):
+            x, y, yaw = net.groundtruth[t]
+            ray = world_ray(semantic_map, stop, x, y, yaw + float(net.bearing[k]), math.inf)
+            if ray.kind == "hit":
+                true_m = ray.distance * semantic_map.resolution
+                relative.append(abs(float(net.range[t, k]) - true_m) / true_m)
+        print(json.dumps({"ranges_finite_share": round(float(np.isfinite(net.range).mean()), 3),
+                          "range_relative_error_median": round(float(np.median(relative)), 3),
+                          "range_relative_error_90": round(float(np.quantile(relative, 0.9)), 3),
+                          "samples": len(relative)}))  # fmt: skip
     for est_path in args.estimates:
         _, est = read_tum(est_path)  # f64[T, 3] x, y, yaw
         seq = net if Path(est_path).resolve().is_relative_to(Path(args.net).resolve()) else perfect

@@ -270,12 +270,7 @@ def _check_value(source: str, name: str, value: Any) -> Any:
             raise InputError(source, name, f"expected a mapping of class name to sigma, got {_short(value)}")
         checked = {}
         for cname, sigma in value.items():
-            number = None
-            if not isinstance(sigma, bool) and isinstance(sigma, (int, float)):
-                try:
-                    number = float(sigma)
-                except OverflowError:
-                    number = None
+            number = _as_float(sigma)
             if number is None or not math.isfinite(number) or not number > 0:
                 raise InputError(
                     source,
@@ -287,6 +282,16 @@ def _check_value(source: str, name: str, value: Any) -> Any:
     if name == "label_confusion":
         return _check_confusion(source, value)
     raise AssertionError(f"unhandled setting {name}")
+
+
+def _as_float(value: Any) -> float | None:
+    """A YAML number as a float (None for bools, non-numbers and ints too large for one)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        return float(value)
+    except OverflowError:
+        return None
 
 
 def _check_confusion(source: str, value: Any) -> dict[str, dict[str, float]]:
@@ -306,12 +311,7 @@ def _check_confusion(source: str, value: Any) -> dict[str, dict[str, float]]:
             )
         probabilities = {}
         for observed, p in row.items():
-            number = None
-            if not isinstance(p, bool) and isinstance(p, (int, float)):
-                try:
-                    number = float(p)
-                except OverflowError:
-                    number = None
+            number = _as_float(p)
             if number is None or not 0.0 <= number <= 1.0:
                 raise InputError(
                     source,

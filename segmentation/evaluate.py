@@ -62,7 +62,6 @@ def scores(truth: np.ndarray, pred: np.ndarray, camera: Camera) -> dict:
 
 def write_confusion_yaml(path: str, scored: dict, result: dict) -> None:
     """Write ``scored``'s scanline label confusion as a filter settings file."""
-
     header = (
         f"# P(observed | true) of the scanline labels of {result['weights']} weights on "
         f"{scored['frames']} unseen test frames\n# (python -m segmentation.evaluate); "

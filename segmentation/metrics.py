@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from segmentation.camera import Camera
-from segmentation.render import CEILING, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
+from segmentation.render import CEILING, CLASS_NAMES, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
 from segmentation.scanline import extract_scanline
 
 SEMANTIC = (WALL, DOOR, WINDOW)
@@ -47,8 +47,6 @@ def label_confusion(conf: np.ndarray) -> dict[str, dict[str, float]]:
     (other, floor, ceiling) become label 0 in a scan and carry no term, so each row
     sums to at most 1. A class with no true column is left out (observed as itself).
     """
-    from segmentation.render import CLASS_NAMES
-
     rows = {}
     for t in SEMANTIC:
         total = conf[t].sum()

@@ -11,6 +11,8 @@ a ``window`` class gets 0 where the network sees a window.
 (no ``depth/``, or outside the depth sensor's range) gets the floor-line range of the
 network's own floor (:func:`segmentation.scanline.floor_line_range`) when it is below
 ``floor_range_max`` metres, and ``range_max`` becomes at least ``floor_range_max``.
+``from_labels`` puts the ground-truth ``labels/`` images through the same code instead
+of the network: what a perfect segmenter would give, for comparisons.
 """
 
 from __future__ import annotations
@@ -189,7 +191,7 @@ def segment_sequence(
         if floor_range_max is not None and "floor" not in by_name:
             raise InputError(seq / "camera.yaml", "image_classes", "names no floor id for the floor ranges")
         to_map_ids = np.arange(256, dtype=np.uint8)  # labels/ already holds map ids
-        ignore, floor_id, dev = tuple(image_classes), by_name.get("floor", 0), "labels/"
+        ignore, floor_id, dev = tuple(image_classes), by_name.get("floor", 0), "none (labels/)"
     else:
         frame_paths = _frame_paths(seq / "rgb", T)
         to_map_ids = map_class_lut(seq / "map.yaml")

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -130,7 +129,9 @@ def _label_mixture(distance: Array, sigma: Array, present: Array, params: Filter
     """
     # A class without cells is nobody's true class: its field says nothing.
     near = jnp.where(present[:, None], _gauss(distance, sigma), 0.0)
-    seen = jnp.matmul(params.label_confusion, near, precision=jax.lax.Precision.HIGHEST)
+    # A sum over the L true classes (a handful), not a dot: GPUs would run a float32 dot
+    # in reduced precision (TF32) by default.
+    seen = jnp.sum(params.label_confusion[:, :, None] * near[None, :, :], axis=1)
     return params.z_hit * seen + params.z_rand / params.range_max
 
 

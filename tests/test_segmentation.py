@@ -150,7 +150,6 @@ def test_model_forward_shapes():
         assert full(torch.rand(1, 3, 33, 41)).shape == (1, 6, 33, 41)
 
 
-@pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason="no shipped weights")
 def test_shipped_weights_label_unseen_render():
     assert DEFAULT_WEIGHTS.stat().st_size < 8e6
     model = load_model()
@@ -248,9 +247,6 @@ def test_write_camera_frames_spec(tmp_path, building):
 
 
 def test_segment_sequence_rewrites_npz(tmp_path, building):
-    pytest.importorskip("segmentation.weights_io")
-    if not DEFAULT_WEIGHTS.is_file():
-        pytest.skip("no shipped weights")
     classes = {2: "wall", 5: "door", 7: "window"}
     seq, camera = _sequence(tmp_path, building, num_frames=3, classes=classes)
     from segmentation.segment import segment_sequence
@@ -277,8 +273,6 @@ def test_segment_sequence_rewrites_npz(tmp_path, building):
 
 
 def test_segment_sequence_input_errors(tmp_path, building):
-    if not DEFAULT_WEIGHTS.is_file():
-        pytest.skip("no shipped weights")
     from segmentation.segment import segment_sequence
 
     seq, _ = _sequence(tmp_path, building, num_frames=2)
@@ -375,8 +369,6 @@ def test_floor_line_range_matches_raycast(building):
 
 
 def test_segment_sequence_floor_range_without_depth(tmp_path, building):
-    if not DEFAULT_WEIGHTS.is_file():
-        pytest.skip("no shipped weights")
     from segmentation.segment import segment_sequence
 
     seq, camera = _sequence(tmp_path, building, num_frames=3)

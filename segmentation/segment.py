@@ -61,6 +61,16 @@ def _frame_paths(folder: Path, num_frames: int) -> list[Path]:
     return [folder / n for n in expected]
 
 
+def _check_size(path: Path, image: np.ndarray, camera: Camera) -> None:
+    """InputError unless the frame is camera.yaml's width x height."""
+    if image.shape[:2] != (camera.height, camera.width):
+        raise InputError(
+            path,
+            "",
+            f"image is {image.shape[1]}x{image.shape[0]}, camera.yaml says {camera.width}x{camera.height}",
+        )
+
+
 def read_rgb(path: Path, camera: Camera) -> np.ndarray:
     """u8[H, W, 3] RGB of one frame; InputError if unreadable or the wrong size/type."""
     image = quiet_imread(path, cv2.IMREAD_UNCHANGED)
@@ -68,12 +78,7 @@ def read_rgb(path: Path, camera: Camera) -> np.ndarray:
         raise InputError(path, "", "cannot decode image (missing, corrupt or not a PNG)")
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] not in (3, 4):
         raise InputError(path, "", f"expected 8-bit RGB, got {image.dtype} with shape {image.shape}")
-    if image.shape[:2] != (camera.height, camera.width):
-        raise InputError(
-            path,
-            "",
-            f"image is {image.shape[1]}x{image.shape[0]}, camera.yaml says {camera.width}x{camera.height}",
-        )
+    _check_size(path, image, camera)
     return cv2.cvtColor(image[:, :, :3], cv2.COLOR_BGR2RGB)
 
 
@@ -86,12 +91,7 @@ def read_depth(path: Path, camera: Camera) -> np.ndarray:
         raise InputError(
             path, "", f"expected a 16-bit single-channel depth image, got {image.dtype} {image.shape}"
         )
-    if image.shape != (camera.height, camera.width):
-        raise InputError(
-            path,
-            "",
-            f"image is {image.shape[1]}x{image.shape[0]}, camera.yaml says {camera.width}x{camera.height}",
-        )
+    _check_size(path, image, camera)
     return image.astype(np.float32) / np.float32(camera.depth_scale)
 
 
@@ -102,12 +102,7 @@ def read_label_frame(path: Path, camera: Camera) -> np.ndarray:
         raise InputError(path, "", "cannot decode image (missing, corrupt or not a PNG)")
     if image.dtype != np.uint8 or image.ndim != 2:
         raise InputError(path, "", f"expected 8-bit class ids, got {image.dtype} with shape {image.shape}")
-    if image.shape != (camera.height, camera.width):
-        raise InputError(
-            path,
-            "",
-            f"image is {image.shape[1]}x{image.shape[0]}, camera.yaml says {camera.width}x{camera.height}",
-        )
+    _check_size(path, image, camera)
     return image
 
 

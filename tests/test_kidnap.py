@@ -1,8 +1,14 @@
 """Kidnapped robot: carried to another room mid-run (``simulate(..., kidnap_at=K)`` on
-the small building). With augmented-MCL recovery on, range-combined relocalises on
-half of the seeds or more within a stated number of frames; with recovery off it does
-not, so recovery is what does it. Rays too, with the injection capped. The full measurement (more seeds) is
+the small building). With augmented-MCL recovery on, range-combined and rays (with the
+injection capped) relocalise on several of eight seeds, and on clearly more than with
+recovery off, so recovery is what does it. The full measurement (24 seeds) is
 ``bench/reliability.py kidnap``; the figures are in docs/RELIABILITY.md.
+
+The thresholds leave room for chance: a particle filter amplifies float rounding, so
+another CPU (or XLA version) turns some seeds' successes into failures and others'
+failures into successes. Over 24 seeds (RELIABILITY) about 16 of 24 relocalise with
+recovery and 1-3 without; the asserts below fail with a probability of a few percent
+at those rates, where the suite's earlier 3-of-4 asserts failed about half the time.
 
 Recovery values: alpha_slow = 0.001, alpha_fast = 0.5 (rays: and recovery_max_inject =
 0.25), with alphas 0.05 and likelihood_exponent 0.3.
@@ -21,9 +27,9 @@ from sedar_jax.io.sequence import Sequence
 from sedar_jax.sim.office import generate_small_building
 from sedar_jax.sim.simulate import simulate_sequence
 
-KIDNAP_AT, FRAMES, PARTICLES = 60, 260, 5000
-SEEDS = (0, 1, 2, 3)
-WITHIN_FRAMES = 180  # relocalised at most this many frames (36 s at 5 Hz) after the kidnap
+KIDNAP_AT, FRAMES, PARTICLES = 60, 360, 5000
+SEEDS = tuple(range(8))
+WITHIN_FRAMES = 300  # relocalised at most this many frames (60 s at 5 Hz) after the kidnap
 TOL_M, HOLD = 0.5, 10
 RECOVERY = {"recovery_alpha_slow": 0.001, "recovery_alpha_fast": 0.5}
 TRACKING = {"alpha1": 0.05, "alpha2": 0.05, "alpha3": 0.05, "alpha4": 0.05, "likelihood_exponent": 0.3}
@@ -78,30 +84,30 @@ def test_kidnap_sequence_is_a_kidnapping(sequences: list[Sequence]) -> None:
         np.testing.assert_array_equal(seq.odom[KIDNAP_AT], seq.odom[KIDNAP_AT - 1])
 
 
+def _relocalised(runs: list[tuple[bool, int | None]]) -> int:
+    return sum(f is not None and f <= WITHIN_FRAMES for _, f in runs)
+
+
 def test_range_combined_relocalises_with_recovery_only(sequences: list[Sequence]) -> None:
     on = run_all(sequences, "range-combined", **RECOVERY)
     off = run_all(sequences, "range-combined", recovery_alpha_slow=0.0, recovery_alpha_fast=0.0)
-    # Most runs track until the kidnapping (seed 2 has not converged by frame 60).
-    assert sum(tracked for tracked, _ in off) >= 3, off
-    recovered = [f for _, f in on if f is not None and f <= WITHIN_FRAMES]
-    # bench/reliability.py kidnap, 24 seeds, 5000 particles: 11 of 24 relocalise within
-    # 180 frames (19 of 24 within 300), with this engine and with the one before the
-    # 16-bit motion noise (17 of 24 within 300) alike: half of these four seeds.
-    assert len(recovered) >= 2, on
-    assert all(f is None for _, f in off), off  # nothing relocalises without recovery
+    # Most runs track until the kidnapping (24 seeds: 20 of 24).
+    assert sum(tracked for tracked, _ in off) >= 5, off
+    # 24 seeds, 5000 particles: 16 of 24 relocalise with recovery, 1 without.
+    assert _relocalised(on) >= 3, on
+    assert _relocalised(on) >= _relocalised(off) + 2, (on, off)
 
 
 def test_rays_relocalises_with_recovery_only(sequences: list[Sequence]) -> None:
     """Rays needs the injection capped (``recovery_max_inject`` 0.25): uncapped, one bad
-    frame can replace the whole cloud, which rays cannot afford (measured 2 of these 4
-    seeds within 180 frames uncapped, 3 capped; over 24 seeds in ``bench/reliability.py
-    kidnap --particles 5000``: 12 uncapped, 15 capped)."""
+    frame can replace the whole cloud, which rays cannot afford (24 seeds in
+    ``bench/reliability.py kidnap --particles 5000``: 12 relocalise uncapped, 15 capped,
+    3 with recovery off)."""
     on = run_all(sequences, "rays", **RECOVERY, recovery_max_inject=0.25)
     off = run_all(sequences, "rays", recovery_alpha_slow=0.0, recovery_alpha_fast=0.0)
-    assert sum(tracked for tracked, _ in off) >= 3, off
-    recovered = [f for _, f in on if f is not None and f <= WITHIN_FRAMES]
-    assert len(recovered) >= 3, on  # most seeds
-    assert all(f is None for _, f in off), off
+    assert sum(tracked for tracked, _ in off) >= 5, off
+    assert _relocalised(on) >= 3, on
+    assert _relocalised(on) >= _relocalised(off) + 2, (on, off)
 
 
 # ----------------------------------------------------------------------------- engine bug

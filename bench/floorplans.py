@@ -7,6 +7,10 @@ with range-combined and rays (the demo's settings), and for the plain occupancy 
 
     python bench/floorplans.py [--frames 300] [--seed 0] [--out /tmp/floorplans]
         [--init room|global] [--config FILE|none] [--modes rays ...] [--maps NAME ...]
+        [--doors-open] [--ray-doors closed|open|either|learn] [--ray-door-rate R]
+
+``--doors-open`` simulates a building whose doors stand open (rays pass through
+doorways); ``--ray-doors`` and ``--ray-door-rate`` override the filter's settings.
 """
 
 from __future__ import annotations
@@ -16,9 +20,13 @@ import json
 import time
 from pathlib import Path
 
+import yaml
+
 from sedar_jax.cli import localise
+from sedar_jax.config import RAY_DOOR_MODELS
 from sedar_jax.demo import demo_settings_path
 from sedar_jax.io.maps import load_map
+from sedar_jax.io.yaml_file import read_yaml_mapping
 from sedar_jax.metrics import evaluate
 from sedar_jax.sim.simulate import simulate_sequence, write_sequence_dir
 
@@ -38,8 +46,18 @@ def main() -> None:
         default=str(demo_settings_path()),
         help="settings YAML (default: the demo's); 'none' for the CLI defaults",
     )
+    parser.add_argument("--doors-open", action="store_true", help="simulate open doors")
+    parser.add_argument("--ray-doors", choices=RAY_DOOR_MODELS, help="override the ray_doors setting")
+    parser.add_argument("--ray-door-rate", type=float, help="override the ray_door_rate setting")
     args = parser.parse_args()
     config_path = None if args.config == "none" else args.config
+    overrides = {"ray_doors": args.ray_doors, "ray_door_rate": args.ray_door_rate}
+    overrides = {key: value for key, value in overrides.items() if value is not None}
+    if overrides:
+        settings = read_yaml_mapping(config_path) if config_path else {}
+        config_path = Path(args.out) / "settings.yaml"
+        config_path.parent.mkdir(parents=True, exist_ok=True)
+        config_path.write_text(yaml.safe_dump({**settings, **overrides}))
     maps = sorted((SHARED / "floorplans").glob("*/map.yaml")) + sorted(
         (SHARED / "robot_maps").glob("*/map.yaml")
     )
@@ -52,7 +70,7 @@ def main() -> None:
         if args.modes:
             modes = tuple(m for m in args.modes if semantic.classes or m == "amcl")
         seq_dir = Path(args.out) / name
-        seq = simulate_sequence(semantic, seed=args.seed, num_frames=args.frames)
+        seq = simulate_sequence(semantic, seed=args.seed, num_frames=args.frames, doors_open=args.doors_open)
         write_sequence_dir(seq, seq_dir)
         for mode in modes:
             t0 = time.monotonic()
@@ -74,6 +92,9 @@ def main() -> None:
                         "mode": mode,
                         "init": args.init,
                         "config": args.config,
+                        "doors_open": args.doors_open,
+                        "ray_doors": args.ray_doors,
+                        "ray_door_rate": args.ray_door_rate,
                         "frames": args.frames,
                         "seconds": round(time.monotonic() - t0, 1),
                         "aligned_rmse": None if ev["aligned"] is None else round(ev["aligned"]["rmse"], 3),
@@ -81,6 +102,7 @@ def main() -> None:
                         "convergence_frame": ev["convergence_frame"],
                         "success_1m": ev["success_1m"],
                         "localised_at_end": summary["localised_at_end"],
+                        "door_seen_at_end": summary["door_seen_at_end"],
                     }
                 ),
                 flush=True,

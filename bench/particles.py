@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sedar_jax.api import Localiser
-from sedar_jax.config import MODES, RAY_METHODS, Settings
+from sedar_jax.config import MODES, RAY_DOOR_MODELS, RAY_METHODS, Settings
 from sedar_jax.io.maps import FREE, OCCUPIED, SemanticMap, load_map
 from sedar_jax.pf.filter import FrameInput
 from sedar_jax.pf.sensors import beam_tables
@@ -90,9 +90,17 @@ def peak_rss_mb() -> float:
 
 
 def bench_jax(
-    semantic_map: SemanticMap, seq: Any, mode: str, n: int, k: int, repeats: int, ray_method: str
+    semantic_map: SemanticMap,
+    seq: Any,
+    mode: str,
+    n: int,
+    k: int,
+    repeats: int,
+    ray_method: str,
+    ray_doors: str | None = None,
 ) -> tuple[dict[str, Any], Any]:
-    settings = Settings(max_particles=n, min_particles=n, max_beams=k, ray_method=ray_method)
+    doors = {} if ray_doors is None else {"ray_doors": ray_doors}
+    settings = Settings(max_particles=n, min_particles=n, max_beams=k, ray_method=ray_method, **doors)
     t = time.perf_counter()
     loc = Localiser.for_sequence(seq, mode, settings, fixed_particles=True)
     build_s = time.perf_counter() - t
@@ -127,6 +135,7 @@ def bench_jax(
         "impl": "jax",
         "mode": mode,
         "ray_method": ray_method if mode == "rays" else None,
+        "ray_doors": settings.ray_doors if mode == "rays" else None,
         "n": n,
         "k": k,
         "compile_s": round(first, 2),
@@ -272,6 +281,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--k", type=int, nargs="+", default=[64, 160, 640])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--ray-method", default="directional", choices=RAY_METHODS)
+    ap.add_argument("--ray-doors", choices=RAY_DOOR_MODELS, help="rays at doors (default: the setting)")
     ap.add_argument("--numpy", action="store_true", help="also time the NumPy peer")
     ap.add_argument("--numpy-max-n", type=int, default=50000)
     ap.add_argument("--amcl", action="store_true", help="also time the PyPI amcl package (1k, 50k)")
@@ -285,7 +295,9 @@ def main(argv: list[str] | None = None) -> None:
         seq = simulate_sequence(semantic_map, 0, num_frames=FRAME + 2, num_columns=k)
         for mode in args.modes:
             for n in args.n:
-                row, (state, loc) = bench_jax(semantic_map, seq, mode, n, k, args.repeats, args.ray_method)
+                row, (state, loc) = bench_jax(
+                    semantic_map, seq, mode, n, k, args.repeats, args.ray_method, args.ray_doors
+                )
                 row["load1"] = round(os.getloadavg()[0], 2)
                 rows.append(row)
                 print(json.dumps(row), flush=True)

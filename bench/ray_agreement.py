@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> None:
         t = time.perf_counter()
         lut, unfinished = build_first_hit_table(fields, bins)
         build_s = time.perf_counter() - t
-        flat, hit = jax.jit(lookup_rays)(
+        flat, hit, _ = jax.jit(lookup_rays)(
             jnp.asarray(lut), jnp.asarray(u0), jnp.asarray(v0), jnp.asarray(angle, jnp.float32),
             jnp.float32(max_cells),
         )  # fmt: skip

@@ -33,7 +33,7 @@ import jax
 import numpy as np
 
 from sedar_jax.api import Localiser, enable_compilation_cache
-from sedar_jax.config import Settings, make_params
+from sedar_jax.config import RAY_DOOR_MODELS, Settings, make_params
 from sedar_jax.io.maps import SemanticMap
 from sedar_jax.io.sequence import Sequence
 from sedar_jax.sim.office import generate_small_building
@@ -175,6 +175,7 @@ CONDITIONS: dict[str, dict[str, Any]] = {
     "furniture": {"furniture": True, "door_shift_m": 0.0},
     "windows_missing": {"furniture": False, "door_shift_m": 0.0},
     "scale_+3%": {"furniture": False, "door_shift_m": 0.0, "scale_error": 0.03},
+    "doors_open": {"furniture": False, "door_shift_m": 0.0, "doors_open": True},
     "all": {"furniture": True, "door_shift_m": (0.3, 0.6), "scale_error": 0.03},
 }
 
@@ -196,6 +197,10 @@ def map_errors(args: argparse.Namespace) -> None:
             ghosts = [float(g) for g in args.ghost.split(",")] if mode != "amcl" else [0.0]
             for ghost in ghosts:
                 cap = {} if args.ray_max_range is None else {"ray_max_range": args.ray_max_range}
+                if args.ray_doors is not None:
+                    cap["ray_doors"] = args.ray_doors
+                if args.ray_door_rate is not None:
+                    cap["ray_door_rate"] = args.ray_door_rate
                 settings = tracking_settings(args.particles, ghost_factor=ghost, **cap)
                 mean_err, within = [], []
                 for seed, seq in enumerate(seqs):
@@ -211,6 +216,8 @@ def map_errors(args: argparse.Namespace) -> None:
                             "mode": mode,
                             "ghost_factor": ghost,
                             "ray_max_range": settings.ray_max_range,
+                            "ray_doors": settings.ray_doors,
+                            "ray_door_rate": settings.ray_door_rate,
                             "particles": args.particles,
                             "seeds": args.seeds,
                             "frames": args.frames,
@@ -243,6 +250,8 @@ def main() -> None:
     m.add_argument("--ghost", default="3,1,0.3", help="eps_g values (SeDAR modes)")
     m.add_argument("--conditions", default=",".join(CONDITIONS))
     m.add_argument("--ray-max-range", type=float, default=None, help="m; default: the setting's default")
+    m.add_argument("--ray-doors", choices=RAY_DOOR_MODELS, help="rays at doors (default: the setting)")
+    m.add_argument("--ray-door-rate", type=float, help="ray_door_rate (default: the setting)")
     args = ap.parse_args()
     enable_compilation_cache()
     {"kidnap": kidnap, "map-errors": map_errors}[args.experiment](args)

@@ -43,6 +43,7 @@ from sedar_jax.pf.filter import (
     init_gaussian,
     init_global,
 )
+from sedar_jax.pf.ray_doors import attach_door_table
 from sedar_jax.pf.ray_lut import LUT_MAX_MB, attach_first_hit_table, table_megabytes
 from sedar_jax.pf.sensors import BeamTables, beam_tables
 from sedar_jax.progress import Progress
@@ -144,6 +145,8 @@ class Localiser:
         self.fields: MapFields = jax.device_put(fields_np)
         if self.config.mode == "rays" and self.config.ray_method == "lut":
             self.fields = attach_first_hit_table(self.fields, self.settings.ray_lut_bins)
+        if self.config.mode == "rays" and self.config.ray_doors != "closed":
+            self.fields = attach_door_table(self.fields, self.settings.ray_lut_bins)
         self.params: FilterParams = jax.device_put(
             make_params(self.settings, self.report.class_names, float(range_max), sensor_offset)
         )

@@ -42,6 +42,7 @@ INFO_COLUMNS = (
     "rays_unfinished",
     "exponent",
     "stamp_gap",
+    "door_seen",
 )
 #: A frame whose stamp step exceeds this many times the median step follows dropped frames.
 STAMP_GAP_FACTOR = 1.5
@@ -89,8 +90,11 @@ def stamp_gaps(stamps: np.ndarray) -> np.ndarray:
     return gaps
 
 
-def format_info_csv(stamps: np.ndarray, info: dict[str, np.ndarray], covariance: np.ndarray) -> str:
-    """The per-frame ``EST.info.csv`` text."""
+def format_info_csv(
+    stamps: np.ndarray, info: dict[str, np.ndarray], covariance: np.ndarray, learns_doors: bool = False
+) -> str:
+    """The per-frame ``EST.info.csv`` text; ``door_seen`` is filled only when the run
+    learns it (``ray_doors: learn``)."""
     out = io.StringIO()
     writer = csv.writer(out)
     writer.writerow(INFO_COLUMNS)
@@ -119,6 +123,7 @@ def format_info_csv(stamps: np.ndarray, info: dict[str, np.ndarray], covariance:
                 int(unfinished[t]),
                 f"{exponent[t]:.4g}",
                 int(gaps[t]),
+                f"{info['door_seen'][t]:.4f}" if learns_doors else "",
             ]
         )
     return out.getvalue()
@@ -193,7 +198,9 @@ def localise(
     out = Path(out)
     write_tum(out, seq.stamp, result.poses)
     stem = out.with_suffix("")
-    atomic_write_text(f"{stem}.info.csv", format_info_csv(seq.stamp, result.info, result.covariance))
+    learns_doors = mode == "rays" and loc.config.ray_doors == "learn"
+    info_csv = format_info_csv(seq.stamp, result.info, result.covariance, learns_doors)
+    atomic_write_text(f"{stem}.info.csv", info_csv)
     effective = {
         "sedar_jax_version": __version__,
         "sequence": str(sequence_dir),
@@ -221,6 +228,7 @@ def localise(
         "rays_unfinished": int(info["rays_unfinished"].sum()),
         "stamp_gaps": int(stamp_gaps(seq.stamp).sum()),
         "localised_at_end": bool(info["localised"][-1]),
+        "door_seen_at_end": float(info["door_seen"][-1]) if learns_doors else None,
         "final_pose": [float(v) for v in result.poses[-1]],
         "result": result,
     }
@@ -396,6 +404,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         kwargs["num_frames"] = args.frames
     if args.no_range:
         kwargs["range_mode"] = "none"
+    if args.doors_open:
+        if args.rgb:
+            raise InputError("argument", "--doors-open", "not with --rgb: the renderer draws every door shut")
+        kwargs["doors_open"] = True
     sim = simulate(semantic_map, seed=args.seed, **kwargs)
     seq = sim.sequence
     write_sequence_dir(seq, args.out)
@@ -490,6 +502,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, help="number of frames (default: the whole planned route)")
     p.add_argument("--columns", type=int, default=64, help="scanline columns K")
     p.add_argument("--no-range", action="store_true", help="RGB-only: every range NaN")
+    p.add_argument(
+        "--doors-open",
+        action="store_true",
+        help="the world's doors stand open: columns see through doorways (docs/RELIABILITY.md section 5)",
+    )
     p.add_argument(
         "--rgb",
         action="store_true",

@@ -36,6 +36,8 @@ BEAM_AGGREGATIONS = ("product", "amcl-cubes")
 RESAMPLERS = ("systematic", "stratified", "multinomial")
 #: Ray casters of ``rays`` mode (see :mod:`sedar_jax.pf.raycast`); the first two are exact.
 RAY_METHODS = ("march", "directional", "lut")
+#: What a ray does at a door cell (see :mod:`sedar_jax.pf.ray_doors`).
+RAY_DOOR_MODELS = ("closed", "open", "either", "learn")
 
 #: nav2 AMCL parameters that exist there but have no meaning here (warned, then ignored).
 NAV2_IGNORED = frozenset(
@@ -130,6 +132,13 @@ class Settings:
     ray_max_range: float = -1.0
     ray_method: str = "lut"
     ray_lut_bins: int = 128
+    # Rays that reach a door: stop there ("closed", the paper's raycast), go through
+    # ("open"), take the better of the two per ray ("either"), or choose from whether
+    # the scans show doors where the rays meet them ("learn": counts of such rays,
+    # forgotten at ray_door_rate per update); see sedar_jax.pf.ray_doors. "learn"
+    # starts as "closed" and keeps to it while doors are seen.
+    ray_doors: str = "learn"
+    ray_door_rate: float = 0.1
     # ours
     kld: bool = True
     resampler: str = "systematic"
@@ -171,6 +180,7 @@ _NON_NEGATIVE = {
 }
 _UNIT_INTERVAL = {
     "likelihood_exponent",
+    "ray_door_rate",
     "tempering_min_ess",
     "recovery_alpha_slow",
     "recovery_alpha_fast",
@@ -194,6 +204,7 @@ _CHOICES = {
     "beam_aggregation": BEAM_AGGREGATIONS,
     "resampler": RESAMPLERS,
     "ray_method": RAY_METHODS,
+    "ray_doors": RAY_DOOR_MODELS,
 }
 
 
@@ -406,6 +417,11 @@ class FilterConfig:
             clearance table ``MapFields.ray_dir``, same hits in fewer steps) or "lut"
             (one gather in the first-hit table ``MapFields.ray_lut``: fastest, approximate,
             see :mod:`sedar_jax.pf.ray_lut`).
+        ray_doors: what a ray does at a door cell, one of :data:`RAY_DOOR_MODELS`
+            (:mod:`sedar_jax.pf.ray_doors`): "closed" (stops), "open" (goes on to the
+            next stop that is not a door), "either" (the better of the two per ray) or
+            "learn" (closed, open or either, as the scans show doors where rays meet
+            them).
         resampler: "systematic", "stratified" or "multinomial".
         resample_interval: resample every n-th filter update.
         cluster_radius: metres; radius of the mean-shift disc of the best cluster.
@@ -425,6 +441,7 @@ class FilterConfig:
     max_beams: int = 60
     ray_max_steps: int = 64
     ray_method: str = "march"
+    ray_doors: str = "closed"
     resampler: str = "systematic"
     resample_interval: int = 1
     cluster_radius: float = 1.0
@@ -438,6 +455,8 @@ class FilterConfig:
             raise ValueError(f"unknown beam aggregation {self.beam_aggregation!r}")
         if self.ray_method not in RAY_METHODS:
             raise ValueError(f"unknown ray method {self.ray_method!r}; valid: {', '.join(RAY_METHODS)}")
+        if self.ray_doors not in RAY_DOOR_MODELS:
+            raise ValueError(f"unknown ray_doors {self.ray_doors!r}; valid: {', '.join(RAY_DOOR_MODELS)}")
         if self.resampler not in RESAMPLERS:
             raise ValueError(f"unknown resampler {self.resampler!r}; valid: {', '.join(RESAMPLERS)}")
         if not 1 <= self.min_particles <= self.capacity:
@@ -480,6 +499,8 @@ class FilterParams(NamedTuple):
         sensor_offset: f32[3] x, y, theta of the sensor in the base frame.
         localised_min_weight, localised_max_std, localised_max_yaw_std: f32[] the
             "localised" flag's thresholds on the best cluster (weight, m, rad).
+        door_rate: f32[] in [0, 1]: ``ray_doors="learn"``: the share of its door-ray
+            counts each update forgets.
     """
 
     alphas: Any
@@ -513,6 +534,7 @@ class FilterParams(NamedTuple):
     localised_min_weight: Any
     localised_max_std: Any
     localised_max_yaw_std: Any
+    door_rate: Any
 
 
 def make_config(settings: Settings, mode: str, fixed_particles: bool = False) -> FilterConfig:
@@ -537,6 +559,7 @@ def make_config(settings: Settings, mode: str, fixed_particles: bool = False) ->
         max_beams=settings.max_beams,
         ray_max_steps=settings.ray_max_steps,
         ray_method=settings.ray_method,
+        ray_doors=settings.ray_doors,
         resampler=settings.resampler,
         resample_interval=settings.resample_interval,
         cluster_radius=settings.cluster_radius,
@@ -625,4 +648,5 @@ def make_params(
         localised_min_weight=f32(settings.localised_min_weight),
         localised_max_std=f32(settings.localised_max_std),
         localised_max_yaw_std=f32(settings.localised_max_yaw_std),
+        door_rate=f32(settings.ray_door_rate),
     )

@@ -17,7 +17,7 @@ observations add no term.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy import ndimage
@@ -61,6 +61,10 @@ class MapFields(NamedTuple):
         ray_lut: optional u16[H, W, B] first-hit table (:mod:`sedar_jax.pf.ray_lut`,
             for ``ray_method="lut"``), attached by the caller after building; None
             otherwise.
+        door_slot: i32[] the slot of the "door" class in ``label_dist`` (-1: none).
+        ray_doors: optional :class:`sedar_jax.pf.ray_doors.DoorTable`: where a ray goes
+            on after a door cell (for ``ray_doors`` other than "closed"), attached by
+            the caller; None otherwise.
     """
 
     resolution: np.ndarray
@@ -77,6 +81,8 @@ class MapFields(NamedTuple):
     free_cells: np.ndarray
     ray_dir: np.ndarray | None = None
     ray_lut: np.ndarray | None = None
+    door_slot: np.ndarray = np.int32(-1)
+    ray_doors: Any = None
 
 
 class FieldsReport(NamedTuple):
@@ -189,6 +195,7 @@ def build_fields(
         slot_of_id[cid] = slot
 
     door = semantic_map.mask("door")
+    door_id = semantic_map.class_id("door")
     stop = occupied.copy()
     for name in RAY_STOP_CLASSES:
         stop |= semantic_map.mask(name)
@@ -221,6 +228,7 @@ def build_fields(
         ray_dist=ray_dist.astype(np.float32),
         free_cells=np.stack([rows, cols], axis=1).astype(np.int32),
         ray_dir=directional_clearance(stop, ray_bins) if ray_bins > 0 else None,
+        door_slot=np.int32(slot_of_id[door_id] if door_id is not None else -1),
     )
     report = FieldsReport(
         class_names=tuple(semantic_map.classes.values()),

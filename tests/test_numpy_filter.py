@@ -61,9 +61,9 @@ def test_log_likelihoods_match_the_engine(mode: str) -> None:
     poses, bearing, label, range_ = _inputs(0)
     config = FilterConfig(mode=mode, capacity=NUM_PARTICLES, min_particles=1, max_beams=NUM_BEAMS)
     scan = make_scan(jnp.asarray(bearing), jnp.asarray(label), jnp.asarray(range_), np.arange(NUM_BEAMS))
-    engine, _ = jax.jit(engine_log_likelihoods, static_argnums=4)(
+    engine = jax.jit(engine_log_likelihoods, static_argnums=4)(
         FIELDS, PARAMS, jnp.asarray(poses), scan, config
-    )
+    ).log_lik
     ours = numpy_filter.log_likelihoods(
         FIELDS_NP, PARAMS_NP, poses, numpy_filter.NumpyScan(bearing, label, range_), mode
     )

@@ -162,7 +162,7 @@ def test_lut_is_exact_on_the_rays_it_stores(name: str) -> None:
     u0 = (cols[pick] + 0.5).astype(np.float32)
     v0 = (height - 1 - rows[pick] + 0.5).astype(np.float32)
     max_cells = 1e6
-    flat, hit = jax.jit(lookup_rays)(jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
+    flat, hit, _ = jax.jit(lookup_rays)(jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
                                      jnp.asarray(angle, jnp.float32), jnp.float32(max_cells))  # fmt: skip
     flat, hit = np.asarray(flat), np.asarray(hit)
     du, dv = np.cos(angle).astype(np.float32), np.sin(angle).astype(np.float32)
@@ -186,7 +186,7 @@ def test_lut_approximates_any_ray(name: str) -> None:
     width = stop.shape[1]
     u0, v0, du, dv, angle = _rays(stop, 3)
     max_cells = 10.0 / float(semantic_map.resolution)
-    flat, hit = jax.jit(lookup_rays)(jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
+    flat, hit, _ = jax.jit(lookup_rays)(jnp.asarray(table), jnp.asarray(u0), jnp.asarray(v0),
                                      jnp.asarray(angle, jnp.float32), jnp.float32(max_cells))  # fmt: skip
     flat, hit = np.asarray(flat), np.asarray(hit)
     is_hit, cell, _ = _oracle_cells(stop, u0, v0, du, dv, max_cells=max_cells)

@@ -70,8 +70,8 @@ def engine(mode: str, how: str) -> Callable[[np.ndarray, np.ndarray, np.ndarray]
         @jax.jit
         def batch(fields, params, poses: Array, label: Array, range_: Array) -> Array:
             scan = make_scan(jnp.asarray(BEARING), label, range_, np.arange(NUM_BEAMS))
-            log_lik, num_unfinished = engine_log_likelihoods(fields, params, poses, scan, config)
-            return log_lik, num_unfinished
+            out = engine_log_likelihoods(fields, params, poses, scan, config)
+            return out.log_lik, out.rays_unfinished
 
         _COMPILED[mode, how] = batch
 
@@ -325,7 +325,7 @@ def test_rays_have_no_length_limit_unless_one_is_set() -> None:
     scores = {}
     for cap in (Settings().ray_max_range, 10.0):
         params = make_params(Settings(ray_max_range=cap), report.class_names, 4.5)
-        log_lik, unfinished = engine_log_likelihoods(fields, jax.device_put(params), pose, scan, config)
+        log_lik, unfinished, _, _ = engine_log_likelihoods(fields, jax.device_put(params), pose, scan, config)
         assert int(unfinished) == 0
         scores[cap] = float(log_lik[0])
     assert Settings().ray_max_range <= 0

@@ -34,6 +34,7 @@ from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
 from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path, motion_noise
+from sedar_jax.pf.ray_doors import door_share, initial_door_counts, learn_door_counts
 from sedar_jax.pf.resample import RESAMPLERS, adaptive_exponent, effective_sample_size, normalise_log_weights
 from sedar_jax.pf.sensors import BeamTables, Scan, beam_indices, beam_tables, count_terms, log_likelihoods
 
@@ -52,6 +53,9 @@ class FilterState(NamedTuple):
         estimate: f32[3] best-cluster pose at the last update.
         covariance: f32[3, 3] its covariance.
         cluster_weight: f32[] its weight share.
+        door_counts: f32[2] ``ray_doors="learn"``: rays that met a door in the map and
+            saw one, and rays that met one, slowly forgotten
+            (:func:`~sedar_jax.pf.ray_doors.learn_door_counts`); unused otherwise.
     """
 
     pose: Array
@@ -65,6 +69,7 @@ class FilterState(NamedTuple):
     estimate: Array
     covariance: Array
     cluster_weight: Array
+    door_counts: Array
 
 
 class FrameInput(NamedTuple):
@@ -105,6 +110,8 @@ class StepInfo(NamedTuple):
         rays_unfinished: i32[] rays (``rays`` mode) that ran out of step budget and
             scored as misses.
         exponent: f32[] the tempering exponent the update used (0 without an update).
+        door_seen: f32[] the share of rays meeting a door that saw one, after the
+            frame (``ray_doors="learn"``; its starting value under other models).
     """
 
     pose: Array
@@ -122,6 +129,7 @@ class StepInfo(NamedTuple):
     log_mean_likelihood: Array
     rays_unfinished: Array
     exponent: Array
+    door_seen: Array
 
 
 def _pad(values: Array, length: int, fill: float) -> Array:
@@ -172,6 +180,7 @@ def _new_state(pose: Array, num_active: Array, config: FilterConfig) -> FilterSt
         estimate=est.pose,
         covariance=est.covariance,
         cluster_weight=est.weight,
+        door_counts=initial_door_counts(),
     )
 
 
@@ -292,7 +301,9 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         state = state._replace(pose=state.pose[:size], log_weight=state.log_weight[:size])
         active = _active_mask(size, state.num_active)
         moved, log_prior = motion_and_prior(k_motion, state, acc, fields, params)
-        log_lik, rays_unfinished = log_likelihoods(fields, params, moved, scan, config, tables)
+        door_seen = door_share(state.door_counts)
+        sensed = log_likelihoods(fields, params, moved, scan, config, tables, door_seen)
+        log_lik, rays_unfinished = sensed.log_lik, sensed.rays_unfinished
         # Tempering: 60 columns of one camera are far from independent, and their plain
         # product makes the weights collapse onto a handful of particles at once.
         log_lik = jnp.where(jnp.isnan(log_lik), -jnp.inf, log_lik)
@@ -325,6 +336,12 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         both_finite = jnp.isfinite(log_w_slow) & jnp.isfinite(log_w_fast)
         inject_prob = jnp.where(both_finite, jnp.clip(1.0 - ratio, 0.0, params.max_inject), 0.0)
 
+        door_counts = state.door_counts
+        if config.mode == "rays" and config.ray_doors == "learn":
+            door_counts = learn_door_counts(
+                door_counts, log_w, sensed.door_rays, sensed.door_rays_seen, params.door_rate
+            )
+
         est = best_cluster(moved, log_w, config.cluster_radius)
         ess = effective_sample_size(log_w)
         due = ((state.updates_since_resample + 1) % config.resample_interval) == 0
@@ -347,6 +364,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
             estimate=est.pose,
             covariance=est.covariance,
             cluster_weight=est.weight,
+            door_counts=door_counts,
         )
         extra = (do_resample, ess, fell_back, inject_prob, log_w_avg, rays_unfinished, exponent)
         return new_state, extra
@@ -442,6 +460,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
             log_mean_likelihood=log_avg,
             rays_unfinished=unfinished,
             exponent=exponent,
+            door_seen=door_share(new_state.door_counts),
         )
         return new_state, info
 

@@ -69,14 +69,16 @@ def computed_apart(fn: Callable[..., Any], *args: Array) -> Any:
 CHUNK_BEAMS = 1 << 19
 
 
-def in_particle_chunks(fn: Callable[..., Array], per_particle: tuple[Array, ...], num_beams: int) -> Array:
-    """f32[N]: ``fn`` (f32[n] arrays -> f32[n]) over chunks of about ``CHUNK_BEAMS /
-    num_beams`` particles in turn (CPU; one call elsewhere). The same values as one
-    call: each particle's beams are summed in the same order."""
+def in_particle_chunks(fn: Callable[..., Any], per_particle: tuple[Array, ...], num_beams: int) -> Any:
+    """``fn`` (f32[n] arrays -> an f32[n] array, or a tuple of them) over chunks of about
+    ``CHUNK_BEAMS / num_beams`` particles in turn (CPU; one call elsewhere), its
+    outputs f32[N] each. The same values as one call: each particle's beams are summed
+    in the same order."""
     num = per_particle[0].shape[0]
     num_chunks = -(-num * num_beams // CHUNK_BEAMS)
     if num_chunks <= 1 or not on_cpu():
         return fn(*per_particle)
     size = -(-num // num_chunks)
     padded = tuple(jnp.pad(a, (0, num_chunks * size - num)).reshape(num_chunks, size) for a in per_particle)
-    return jax.lax.map(lambda chunk: fn(*chunk), padded).reshape(-1)[:num]
+    out = jax.lax.map(lambda chunk: fn(*chunk), padded)
+    return jax.tree.map(lambda a: a.reshape(-1)[:num], out)

@@ -29,6 +29,7 @@ warning.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import os
@@ -54,7 +55,7 @@ MAX_SCALE = 256.0  # codes per cell, at most
 _MAX_CODE = LUT_MISS - 1
 # Marching plan while building: rays may cross the whole map, and a full chunk of
 # cell-centre rays has more long ones than a particle cloud (stages as raycast's).
-_BUILD_STAGES = ((16, 1.0), (48, 0.25), (192, 0.06))
+BUILD_STAGES = ((16, 1.0), (48, 0.25), (192, 0.06))
 
 
 def bin_centres(num_bins: int) -> np.ndarray:
@@ -100,17 +101,7 @@ def build_first_hit_table(
     angles = bin_centres(num_bins)
     cos_b = np.cos(angles).astype(np.float32)
     sin_b = np.sin(angles).astype(np.float32)
-    max_cells = float(math.hypot(height, width) + 2.0)
-    scale = table_scale(height, width)
-    stages = _BUILD_STAGES
-
-    def cast(u0: Array, v0: Array, du: Array, dv: Array) -> tuple[Array, Array]:
-        hits = cast_rays(fields, u0, v0, du, dv, jnp.float32(max_cells), stages)
-        mid = _chord_middle(u0, v0, du, dv, hits.distance)
-        code = jnp.clip(jnp.round(mid * scale), 0, _MAX_CODE).astype(jnp.int32)
-        return jnp.where(hits.hit, code, LUT_MISS), hits.num_unfinished
-
-    cast_jit = jax.jit(cast)
+    cast_jit = jax.jit(functools.partial(cast_codes, fields, scale=table_scale(height, width)))
     total = height * width * num_bins
     flat = np.arange(total, dtype=np.int64)
     out = np.empty(total, np.uint16)
@@ -130,14 +121,43 @@ def build_first_hit_table(
     return out.reshape(height, width, num_bins), unfinished
 
 
+def cast_codes(
+    fields: MapFields, u0: Array, v0: Array, du: Array, dv: Array, scale: float
+) -> tuple[Array, Array]:
+    """Table codes (i32, 1 / ``scale`` cells, ``LUT_MISS`` for a miss) of rays f32[R]
+    cast with the exact marcher on ``fields.ray_dist`` over any length, and the number
+    that ran out of steps."""
+    height, width = fields.ray_dist.shape
+    max_cells = jnp.float32(math.hypot(height, width) + 2.0)
+    hits = cast_rays(fields, u0, v0, du, dv, max_cells, BUILD_STAGES)
+    mid = _chord_middle(u0, v0, du, dv, hits.distance)
+    code = jnp.clip(jnp.round(mid * scale), 0, _MAX_CODE).astype(jnp.int32)
+    return jnp.where(hits.hit, code, LUT_MISS), hits.num_unfinished
+
+
+def decode_codes(
+    code: Array, fu: Array, fv: Array, b: Array, height: int, width: int, num_bins: int
+) -> tuple[Array, Array]:
+    """Hit cells of table codes i32 (any shape) of rays from the centres of cells
+    (``fu``, ``fv``: floored map-frame position) along bins ``b``: (i32 flat index,
+    clipped; f32 distance in cells from the cell centre). Misses decode to garbage."""
+    t = code.astype(jnp.float32) * (1.0 / table_scale(height, width))
+    centre = bin_centres(num_bins)
+    cu = fu + 0.5 + t * jnp.asarray(np.cos(centre), jnp.float32)[b]
+    cv = fv + 0.5 + t * jnp.asarray(np.sin(centre), jnp.float32)[b]
+    hit_col = jnp.floor(cu).astype(jnp.int32)
+    hit_row = (height - 1) - jnp.floor(cv).astype(jnp.int32)
+    return jnp.clip(hit_row, 0, height - 1) * width + jnp.clip(hit_col, 0, width - 1), t
+
+
 def lookup_rays(
     table: Array,
     u0: Array,
     v0: Array,
     angle: Array,
     max_cells: Array,
-) -> tuple[Array, Array]:
-    """Hit cell and hit flag of rays (any shape) from the first-hit table.
+) -> tuple[Array, Array, Array]:
+    """Hit cell, hit flag and distance of rays (any shape) from the first-hit table.
 
     Args:
         table: u16[H, W, B] from :func:`build_first_hit_table`.
@@ -146,7 +166,8 @@ def lookup_rays(
         max_cells: f32[] beyond this distance a ray is a miss.
 
     Returns:
-        (i32 flat index row * W + col of the hit cell, clipped; bool hit).
+        (i32 flat index row * W + col of the hit cell, clipped; bool hit; f32 cells
+        from the origin cell's centre to the middle of the hit cell's chord).
     """
     origin = _origin_cells(table, u0, v0)
     return _read_hits(table, origin, heading_bins(angle, table.shape[-1]), max_cells)
@@ -166,21 +187,15 @@ def _origin_cells(table: Array, u0: Array, v0: Array) -> tuple[Array, Array, Arr
 
 def _read_hits(
     table: Array, origin: tuple[Array, Array, Array, Array], b: Array, max_cells: Array
-) -> tuple[Array, Array]:
+) -> tuple[Array, Array, Array]:
     """Decode the table entries of origins ``origin`` (:func:`_origin_cells`, any shape
-    broadcasting against the heading bins ``b``): (flat hit cell, hit)."""
+    broadcasting against the heading bins ``b``): (flat hit cell, hit, distance)."""
     height, width, num_bins = table.shape
     fu, fv, inside, cell = origin
     code = table.reshape(-1)[cell * num_bins + b].astype(jnp.int32)
-    t = code.astype(jnp.float32) * (1.0 / table_scale(height, width))
-    centre = bin_centres(num_bins)
-    cu = fu + 0.5 + t * jnp.asarray(np.cos(centre), jnp.float32)[b]
-    cv = fv + 0.5 + t * jnp.asarray(np.sin(centre), jnp.float32)[b]
-    hit_col = jnp.floor(cu).astype(jnp.int32)
-    hit_row = (height - 1) - jnp.floor(cv).astype(jnp.int32)
-    flat = jnp.clip(hit_row, 0, height - 1) * width + jnp.clip(hit_col, 0, width - 1)
+    flat, t = decode_codes(code, fu, fv, b, height, width, num_bins)
     hit = inside & (code != LUT_MISS) & (t <= max_cells)
-    return flat, hit
+    return flat, hit, t
 
 
 def lookup_particle_rays(
@@ -190,7 +205,7 @@ def lookup_particle_rays(
     heading: Array,
     bearing: Array,
     max_cells: Array,
-) -> tuple[Array, Array]:
+) -> tuple[Array, Array, Array]:
     """:func:`lookup_rays` for the K rays of each of n particles (a scan's beams):
     the same answers, with the origin cell worked out once per particle. (Computing
     the table index apart, or in particle chunks, as the range modes do, measured
@@ -204,7 +219,7 @@ def lookup_particle_rays(
         max_cells: f32[].
 
     Returns:
-        (i32[n, K] flat hit cells, bool[n, K] hit).
+        (i32[n, K] flat hit cells, bool[n, K] hit, f32[n, K] distance in cells).
     """
     origin = tuple(a[:, None] for a in _origin_cells(table, u0, v0))
     b = heading_bins(heading[:, None] + bearing[None, :], table.shape[-1])

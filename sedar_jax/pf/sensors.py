@@ -26,8 +26,10 @@ Beams combine as a product (sum of logs) by default; ``amcl-cubes`` copies AMCL'
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -36,6 +38,15 @@ from sedar_jax.config import FilterConfig, FilterParams
 from sedar_jax.fields import MapFields
 from sedar_jax.pf.fusion import computed_apart, in_particle_chunks
 from sedar_jax.pf.geometry import padded_cell_index, sincos, world_to_map_frame
+from sedar_jax.pf.ray_doors import (
+    DOOR_COUNT_PARTICLES,
+    DOOR_PRIOR_SHARE,
+    DOOR_SEEN_SHUT,
+    DoorTable,
+    beyond_doors,
+    combine_door_scores,
+    door_rows,
+)
 
 RANGE_MODES = ("amcl", "range-label", "range-combined")
 
@@ -53,6 +64,24 @@ class Scan(NamedTuple):
     sin_bearing: Array
     label: Array
     range: Array
+
+
+class Likelihoods(NamedTuple):
+    """What a sensor model returns for a batch of N particles.
+
+    Attributes:
+        log_lik: f32[N] log likelihoods of the scan (before tempering).
+        rays_unfinished: i32[] rays that ran out of steps and scored as misses (always
+            0 in range modes and with the first-hit table).
+        door_rays: f32[N] ``ray_doors="learn"``: per particle, how many of its labelled
+            rays met a door in the map; else 0.
+        door_rays_seen: f32[N] how many of those the scan labels "door"; else 0.
+    """
+
+    log_lik: Array
+    rays_unfinished: Array
+    door_rays: Array
+    door_rays_seen: Array
 
 
 def beam_indices(num_columns: int, max_beams: int) -> np.ndarray:
@@ -270,28 +299,130 @@ def rays_log_likelihoods(
     scan: Scan,
     config: FilterConfig,
     tables: BeamTables,
-) -> tuple[Array, Array]:
-    """``rays`` mode for a batch: f32[N] log likelihoods (before tempering) and the
-    unfinished-ray count.
+    door_seen: Array,
+) -> Likelihoods:
+    """``rays`` mode for a batch of particles ``poses`` f32[N, 3] (see
+    :class:`Likelihoods`; ``door_seen`` f32[] is used by ``ray_doors="learn"``).
 
     The ray set-up is per particle; the march runs over all N * K rays at once so that
     it can compact unfinished rays between stages. A hit scores the observed label's
-    field at the hit cell; a miss the capped (worst) distance.
+    field at the hit cell; a miss the capped (worst) distance. With ``ray_doors`` other
+    than "closed", a ray whose first hit is a door may be scored beyond it instead
+    (:mod:`sedar_jax.pf.ray_doors`); "learn" reads beyond doors only while the scans
+    say they may be open, and counts the door rays on a strided subset of particles.
     """
-    from sedar_jax.pf.raycast import cast_rays, default_stages, heading_bins
-
     u0p, v0p, c, s, heading = _sensor_frames(fields, params, poses)
     slot, has_label = _label_slots(fields, scan)
     max_cells = params.ray_max_range / fields.resolution
+    bearing = jnp.arctan2(scan.sin_bearing, scan.cos_bearing)
+    model = config.ray_doors
+    learn = model == "learn"
+    num = poses.shape[0]
+    door_rays = door_rays_seen = jnp.zeros(num, jnp.float32)
+
+    def score(model: str, flat: Array, hit: Array, distance: Array, angle: Array) -> Array:
+        return _ray_log_likelihoods(
+            fields, tables, config, model, slot, has_label, flat, hit, distance, angle, max_cells, door_seen
+        )
+
     if config.ray_method == "lut":
         from sedar_jax.pf.ray_lut import lookup_particle_rays
 
         if fields.ray_lut is None:
             raise ValueError('ray_method="lut" needs MapFields.ray_lut: see sedar_jax.pf.ray_lut')
-        bearing = jnp.arctan2(scan.sin_bearing, scan.cos_bearing)
-        flat, hit = lookup_particle_rays(fields.ray_lut, u0p, v0p, heading, bearing, max_cells)
-        score = _gather_scores(tables, slot[None, :], flat, hit)
-        return aggregate_scores(score, has_label[None, :], config.beam_aggregation), jnp.int32(0)
+
+        def lookup(u0p: Array, v0p: Array, heading: Array) -> tuple[Array, Array, Array]:
+            return lookup_particle_rays(fields.ray_lut, u0p, v0p, heading, bearing, max_cells)
+
+        def closed_doors(u0p: Array, v0p: Array, heading: Array) -> Array:
+            # One fused pass: the table gather misses the cache anyway.
+            return score("closed", *lookup(u0p, v0p, heading), heading[:, None] + bearing[None, :])
+
+        def through_doors(u0p: Array, v0p: Array, heading: Array) -> Array:
+            # The hits have several consumers: computed into memory (XLA CPU would redo
+            # the table gather for each), in chunks of particles that stay in cache.
+            flat, hit, distance = computed_apart(lookup, u0p, v0p, heading)
+            return score(model, flat, hit, distance, heading[:, None] + bearing[None, :])
+
+        frames = (u0p, v0p, heading)
+        if model == "closed":
+            log_lik = closed_doors(*frames)
+        else:
+            beyond = functools.partial(in_particle_chunks, through_doors, frames, scan.label.shape[0])
+            log_lik = (
+                jax.lax.cond(door_seen < DOOR_SEEN_SHUT, beyond, lambda: closed_doors(*frames))
+                if learn
+                else beyond()
+            )
+        if learn:
+            # The share is a posterior-weighted mean: a strided subset of the particles
+            # (a stratified sample after systematic resampling) estimates it for a
+            # fraction of the cost of counting every ray.
+            stride = max(1, num // DOOR_COUNT_PARTICLES)
+            some = slice(0, None, stride)
+            flat, hit, _ = lookup(u0p[some], v0p[some], heading[some])
+            counted = _count_door_rays(fields, slot, has_label, flat, hit)
+            door_rays, door_rays_seen = (jnp.zeros(num, jnp.float32).at[some].set(n) for n in counted)
+        return Likelihoods(log_lik, jnp.int32(0), door_rays, door_rays_seen)
+
+    angle = heading[:, None] + bearing[None, :]  # f32[n, K] map-frame ray headings
+    flat, hit, distance, unfinished = _march_particle_rays(
+        fields, u0p, v0p, c, s, angle, scan, config, max_cells
+    )
+    hits = (flat, hit, distance, angle)
+    if learn:
+        log_lik = jax.lax.cond(
+            door_seen < DOOR_SEEN_SHUT, lambda: score(model, *hits), lambda: score("closed", *hits)
+        )
+        door_rays, door_rays_seen = _count_door_rays(fields, slot, has_label, flat, hit)
+    else:
+        log_lik = score(model, *hits)
+    return Likelihoods(log_lik, unfinished, door_rays, door_rays_seen)
+
+
+def _ray_log_likelihoods(
+    fields: MapFields,
+    tables: BeamTables,
+    config: FilterConfig,
+    model: str,
+    slot: Array,
+    has_label: Array,
+    flat: Array,
+    hit: Array,
+    distance: Array,
+    angle: Array,
+    max_cells: Array,
+    door_seen: Array,
+) -> Array:
+    """f32[n] log likelihoods of n particles' K rays from their first hits (``flat``
+    i32[n, K], ``hit`` bool, ``distance`` f32 cells, map-frame ``angle`` f32) under the
+    door model ``model`` (:data:`~sedar_jax.config.RAY_DOOR_MODELS`)."""
+    score = _gather_scores(tables, slot[None, :], flat, hit)
+    if model != "closed":
+        doors = _door_table(fields, config)
+        at_door, row = door_rows(doors, flat, hit)
+        beyond, beyond_hit = beyond_doors(doors, row, angle, distance, max_cells)
+        opened = _gather_scores(tables, slot[None, :], beyond, beyond_hit)
+        score = combine_door_scores(model, at_door, score, opened, door_seen)
+    return aggregate_scores(score, has_label[None, :], config.beam_aggregation)
+
+
+def _march_particle_rays(
+    fields: MapFields,
+    u0p: Array,
+    v0p: Array,
+    c: Array,
+    s: Array,
+    angle: Array,
+    scan: Scan,
+    config: FilterConfig,
+    max_cells: Array,
+) -> tuple[Array, Array, Array, Array]:
+    """The exact casters (``march``, ``directional``) on every particle's K rays:
+    (i32[n, K] flat hit cell, bool[n, K] hit, f32[n, K] distance in cells, i32[]
+    unfinished rays)."""
+    from sedar_jax.pf.raycast import cast_rays, default_stages, heading_bins
+
     du, dv = _beam_grid(c, s, scan)
     u0 = jnp.broadcast_to(u0p[:, None], du.shape)
     v0 = jnp.broadcast_to(v0p[:, None], du.shape)
@@ -302,8 +433,6 @@ def rays_log_likelihoods(
                 'ray_method="directional" needs MapFields.ray_dir: build_fields(..., ray_bins=32)'
             )
         table = fields.ray_dir
-        # heading bins from angles (one atan2 per beam, not per ray)
-        angle = heading[:, None] + jnp.arctan2(scan.sin_bearing, scan.cos_bearing)[None, :]
         ray_bin = heading_bins(angle.reshape(-1), table.shape[-1])
     hits = cast_rays(
         fields,
@@ -316,9 +445,34 @@ def rays_log_likelihoods(
         table,
         ray_bin,
     )
-    flat = hits.flat_index.reshape(du.shape)
-    score = _gather_scores(tables, slot[None, :], flat, hits.hit.reshape(du.shape))
-    return aggregate_scores(score, has_label[None, :], config.beam_aggregation), hits.num_unfinished
+    shape = du.shape
+    return (
+        hits.flat_index.reshape(shape),
+        hits.hit.reshape(shape),
+        hits.distance.reshape(shape),
+        hits.num_unfinished,
+    )
+
+
+def _count_door_rays(
+    fields: MapFields, slot: Array, has_label: Array, flat: Array, hit: Array
+) -> tuple[Array, Array]:
+    """Per particle (f32[n] each, from first hits ``flat`` i32[n, K] and ``hit``): its
+    labelled rays whose first hit is a door, and how many of those the scan labels
+    "door". Both counts are packed in one integer sum: two float sums of the same rays
+    made XLA CPU run them several times slower."""
+    at_door, _ = door_rows(_door_table(fields, None), flat, hit)
+    base = flat.shape[-1] + 1
+    weight = jnp.where(has_label, 1 + base * (slot == fields.door_slot).astype(jnp.int32), 0)
+    packed = jnp.sum(jnp.where(at_door, weight[None, :], 0), axis=-1)
+    return (packed % base).astype(jnp.float32), (packed // base).astype(jnp.float32)
+
+
+def _door_table(fields: MapFields, config: FilterConfig | None) -> DoorTable:
+    if fields.ray_doors is None:
+        model = "" if config is None else f"ray_doors={config.ray_doors!r} "
+        raise ValueError(f"{model}needs MapFields.ray_doors (sedar_jax.pf.ray_doors.attach_door_table)")
+    return fields.ray_doors
 
 
 def aggregate_scores(score: Array, valid: Array, how: str) -> Array:
@@ -338,18 +492,23 @@ def log_likelihoods(
     scan: Scan,
     config: FilterConfig,
     tables: BeamTables | None = None,
-) -> tuple[Array, Array]:
-    """f32[N] log likelihoods of ``scan`` for particles ``poses`` f32[N, 3] (base, map
-    frame), before tempering, and the number of rays that ran out of steps (always 0 in
-    range modes). ``tables`` (:func:`beam_tables` of the same params) are built here
-    when not given; a run builds them once."""
+    door_seen: Array | float = DOOR_PRIOR_SHARE,
+) -> Likelihoods:
+    """The sensor model of ``config.mode`` for particles ``poses`` f32[N, 3] (base, map
+    frame): :class:`Likelihoods` (log likelihoods before tempering, and diagnostics).
+    ``tables`` (:func:`beam_tables` of the same params) are built here when not given;
+    a run builds them once. ``door_seen``: the filter's share of rays meeting a door
+    that saw one (``ray_doors="learn"`` only)."""
     if tables is None:
         tables = beam_tables(fields, params, config)
     if config.mode == "rays":
-        return rays_log_likelihoods(fields, params, poses, scan, config, tables)
+        door_seen = jnp.asarray(door_seen, jnp.float32)
+        return rays_log_likelihoods(fields, params, poses, scan, config, tables, door_seen)
     if config.mode not in RANGE_MODES:
         raise ValueError(f"unknown sensor mode {config.mode!r}; valid modes: {', '.join(RANGE_MODES)}, rays")
-    return range_log_likelihoods(fields, params, poses, scan, config, tables), jnp.int32(0)
+    none = jnp.zeros(poses.shape[0], jnp.float32)
+    log_lik = range_log_likelihoods(fields, params, poses, scan, config, tables)
+    return Likelihoods(log_lik, jnp.int32(0), none, none)
 
 
 def count_terms(fields: MapFields, params: FilterParams, scan: Scan, mode: str) -> Array:

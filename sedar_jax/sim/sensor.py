@@ -20,7 +20,8 @@ so 5 cm cells for a 10 cm map) with:
 Rays stop at any cell that is occupied or labelled in the world. Doors are surfaces
 for the camera (it sees the frame or the leaf and labels the column "door"), as in
 the filter's raycast grid, but the robot drives through them: a ray leaves the door
-cells its camera stands in before it can hit one.
+cells its camera stands in before it can hit one. With ``doors_open`` the doors are
+neither: rays pass through doorways and see what lies beyond.
 
 **The raycaster** is independent of the filter's (which sphere-traces a distance
 field): an exact grid traversal (Amanatides & Woo, "A fast voxel traversal algorithm
@@ -294,6 +295,7 @@ def make_world(
     door_shift_m: float | tuple[float, float] = (0.1, 0.3),
     scale_error: float = 0.0,
     *,
+    doors_open: bool = False,
     upsample: int = 2,
     door_clearance_m: float = 1.2,
     robot_radius_m: float = 0.2,
@@ -308,6 +310,9 @@ def make_world(
         door_shift_m: each door moves along its wall by a distance drawn uniformly from
             this (lo, hi) range, in a random direction; a float x means (x, x); 0: none.
         scale_error: world metres = (1 + scale_error) x map metres.
+        doors_open: the doors stand open: rays pass through doorways and the column
+            sees (and is labelled with) whatever lies beyond, as a raycaster that stops
+            only at occupied cells would simulate it. Default: doors are surfaces.
         upsample: fine cells per map cell along each axis (>= 1).
         door_clearance_m: furniture keeps this far from door cells.
         robot_radius_m: furniture never leaves a gap the robot cannot pass.
@@ -324,6 +329,8 @@ def make_world(
     hard = (semantic_map.occupancy != FREE) & ~door  # walls, windows, unknown
     # Doors (and any other class drawn on free cells) stop rays but not the robot.
     surface = ~hard & (semantic_map.labels != 0)
+    if doors_open:
+        surface &= ~door
     solid = _upsample(hard | surface, f)
     passable = _upsample(surface, f)
     label = _upsample(semantic_map.labels, f).copy()

@@ -66,6 +66,7 @@ def simulate(
     furniture: bool | int = True,
     door_shift_m: float | tuple[float, float] = (0.1, 0.3),
     scale_error: float = 0.0,
+    doors_open: bool = False,
     kidnap_at: int | None = None,
     rate_hz: float = FRAME_RATE_HZ,
     sensor_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -84,7 +85,7 @@ def simulate(
         num_goals: legs (room-to-room drives) when the length is not given.
         num_columns: K, scanline columns.
         range_mode: "depth" (Kinect ranges) or "none" (RGB only, ranges all NaN).
-        furniture, door_shift_m, scale_error, upsample: the world's differences from
+        furniture, door_shift_m, scale_error, doors_open, upsample: the world's differences from
             the map (see :func:`~sedar_jax.sim.sensor.make_world`).
         kidnap_at: frame (1 <= k < T) at which the robot is carried elsewhere.
         rate_hz: frame rate, Hz.
@@ -106,7 +107,15 @@ def simulate(
     if num_frames is None and duration_s is not None:
         num_frames = int(np.floor(duration_s * rate_hz)) + 1
 
-    world = make_world(semantic_map, rng_world, furniture, door_shift_m, scale_error, upsample=upsample)
+    world = make_world(
+        semantic_map,
+        rng_world,
+        furniture,
+        door_shift_m,
+        scale_error,
+        doors_open=doors_open,
+        upsample=upsample,
+    )
     space = free_space(world.as_map())
     if kidnap_at is None:
         trajectory = simulate_trajectory(

@@ -1,0 +1,235 @@
+"""Rays through doorways: semantic raycasting when the doors' state is unknown.
+
+The spec draws a doorway as free (or unknown) cells that carry the door label, and a
+camera may see a closed door (its leaf or frame: the column says "door") or look
+through an open one (the column names what lies beyond). The filter's raycast stops at
+door cells, which is right for closed doors and wrong for open ones: a robot in a
+building whose doors stand open sees the next room's wall through every doorway, and
+every particle looking at the right doorway is penalised for it. A simulated building
+with open doors (``bench/reliability.py map-errors --conditions doors_open``) made
+``rays`` lose track from a room-level start.
+
+``ray_doors`` (:class:`~sedar_jax.config.Settings`) chooses the model:
+
+* ``"closed"``: rays stop at door cells (the paper's raycast on the label image);
+* ``"open"``: a ray that reaches a door cell goes on to the first stopping cell that is
+  not a door and is scored there;
+* ``"either"``: each ray takes the better of the two explanations, the door closed or
+  open (a per-ray latent door state, maximised rather than summed so that a ray that
+  meets no door keeps its score and one that meets a door is never penalised for it);
+* ``"learn"``: "closed", "open" or "either", chosen online from the scans: the filter
+  counts the rays that meet a door in the map and how many of them the scan labels
+  "door" (posterior-weighted, slowly forgotten: :func:`learn_door_counts`). A high
+  share means shut doors, a share near the mislabel rate open ones, and "either" holds
+  until the scans have said which (:data:`DOOR_PRIOR_RAYS`).
+  The doors of a building are rarely all in one state; this treats them as one, which
+  is what a sequence made by a raycaster that stops (or does not stop) at door cells
+  shows.
+
+The continuation beyond a door is read from a small table (:func:`build_door_table`):
+for every door cell and heading bin, the first non-door stopping cell along the ray
+from the door cell's centre in the bin's central direction, found by the exact marcher.
+It is approximate as the first-hit table is (:mod:`sedar_jax.pf.ray_lut`: origin
+rounded to the door cell's centre, heading to the bin's centre) whatever the caster of
+the first hit; it costs D x B x 8 bytes for D door cells plus 4 bytes per map cell
+(the office at 128 bins: about 2 MB) and a second of building. "learn" reads it only
+while the scans say the doors may be open.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from sedar_jax.config import RAY_DOOR_MODELS
+from sedar_jax.fields import MapFields, ray_clearance
+from sedar_jax.pf.ray_lut import BUILD_STAGES, bin_centres
+from sedar_jax.pf.raycast import cast_rays, heading_bins
+
+#: "learn": the evidence starts as if DOOR_PRIOR_RAYS rays had met a door and a share
+#: DOOR_PRIOR_SHARE of them had seen one: undecided. At or above DOOR_SEEN_SHUT the
+#: doors count as shut ("closed"), below DOOR_SEEN_OPEN as open ("open"), in between
+#: each ray takes the better of the two ("either"). Measured with the simulator (300
+#: frames, 12 real floorplans): 0.20-0.67 of all labelled columns say "door" when the
+#: doors are shut, 0.006-0.037 (mislabels) when they stand open; on the built-in
+#: office the filter's share stayed above 0.28 with the doors shut and fell below 0.05
+#: within 40 frames with them open.
+DOOR_PRIOR_RAYS = 4.0
+DOOR_PRIOR_SHARE = 0.3
+DOOR_SEEN_OPEN = 0.1
+DOOR_SEEN_SHUT = 0.2
+#: "learn" counts door rays on about this many particles (a strided subset).
+DOOR_COUNT_PARTICLES = 4096
+
+
+class DoorTable(NamedTuple):
+    """Where a ray goes on after a door cell (see the module docstring).
+
+    Attributes:
+        index: i32[H * W] row of each cell in the tables below (flat image order); -1
+            for cells that are not doors.
+        beyond: i32[D, B] flat index of the first non-door stopping cell from each door
+            cell's centre along each heading bin's central direction; -1 where the ray
+            leaves the map first (and everywhere when the map has no door: D = 1).
+        reach: f32[D, B] cells from the door cell's centre to where that ray enters
+            the cell.
+    """
+
+    index: Array
+    beyond: Array
+    reach: Array
+
+
+def door_stop_masks(fields: MapFields) -> tuple[np.ndarray, np.ndarray]:
+    """bool[H, W] door cells and bool[H, W] stopping cells other than doors."""
+    stop = np.asarray(fields.ray_dist) < 0
+    door = np.asarray(fields.door_dist) == 0
+    return door, stop & ~door
+
+
+def build_door_table(fields: MapFields, num_bins: int = 128) -> tuple[DoorTable, int]:
+    """The :class:`DoorTable` of ``fields`` with ``num_bins`` heading bins (numpy
+    arrays) and the number of its rays that ran out of steps (stored as misses)."""
+    door, stop = door_stop_masks(fields)
+    height, width = door.shape
+    rows, cols = np.nonzero(door)
+    index = np.full(height * width, -1, np.int32)
+    index[rows * width + cols] = np.arange(len(rows), dtype=np.int32)
+    if len(rows) == 0:
+        return DoorTable(index, np.full((1, num_bins), -1, np.int32), np.zeros((1, num_bins), np.float32)), 0
+    through = fields._replace(ray_dist=jnp.asarray(ray_clearance(stop)))
+    angles = bin_centres(num_bins)
+    b = np.tile(np.arange(num_bins), len(rows))
+    u0 = np.repeat(cols + 0.5, num_bins).astype(np.float32)
+    v0 = np.repeat(height - 1 - rows + 0.5, num_bins).astype(np.float32)
+    du = np.cos(angles)[b].astype(np.float32)
+    dv = np.sin(angles)[b].astype(np.float32)
+    max_cells = jnp.float32(math.hypot(height, width) + 2.0)
+    cast = jax.jit(functools.partial(cast_rays, through, max_cells=max_cells, stages=BUILD_STAGES))
+    hits = cast(u0, v0, du, dv)
+    beyond = np.where(np.asarray(hits.hit), np.asarray(hits.flat_index), -1).astype(np.int32)
+    reach = np.asarray(hits.distance, np.float32)
+    shape = (len(rows), num_bins)
+    return DoorTable(index, beyond.reshape(shape), reach.reshape(shape)), int(hits.num_unfinished)
+
+
+_CACHE: dict[tuple[str, int], DoorTable] = {}
+_CACHE_SIZE = 4
+
+
+def door_table(fields: MapFields, num_bins: int) -> DoorTable:
+    """:func:`build_door_table`, kept for the last few maps of this process."""
+    door, stop = door_stop_masks(fields)
+    digest = hashlib.sha256(door.tobytes() + stop.tobytes() + str(door.shape).encode()).hexdigest()
+    key = (digest, num_bins)
+    if key not in _CACHE:
+        while len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = build_door_table(fields, num_bins)[0]
+    return _CACHE[key]
+
+
+def attach_door_table(fields: MapFields, num_bins: int) -> MapFields:
+    """``fields`` with ``ray_doors`` set (:func:`door_table`)."""
+    return fields._replace(ray_doors=DoorTable(*(jnp.asarray(a) for a in door_table(fields, num_bins))))
+
+
+def door_rows(doors: DoorTable, flat: Array, hit: Array) -> tuple[Array, Array]:
+    """(bool: the ray's first hit is a door cell, i32 that cell's row in the tables)
+    for rays (any shape) with first hits ``flat`` (i32) and hit flags ``hit``."""
+    row = doors.index[flat]
+    return hit & (row >= 0), jnp.maximum(row, 0)
+
+
+def beyond_doors(
+    doors: DoorTable, row: Array, angle: Array, distance: Array, max_cells: Array
+) -> tuple[Array, Array]:
+    """Where rays (any shape) that stopped on a door would stop with the door open.
+
+    Args:
+        doors: the map's :class:`DoorTable`.
+        row: i32 the first hit's row in the tables (:func:`door_rows`).
+        angle: f32 map-frame ray headings (rad).
+        distance: f32 cells from the ray's origin to its first hit.
+        max_cells: f32[] beyond this total distance a ray is a miss.
+
+    Returns:
+        (i32 flat index of the cell beyond, clipped; bool: it is hit within range);
+        meaningless for rays whose first hit is not a door.
+    """
+    num_bins = doors.beyond.shape[-1]
+    entry = row * num_bins + heading_bins(angle, num_bins)
+    beyond = doors.beyond.reshape(-1)[entry]
+    reach = doors.reach.reshape(-1)[entry]
+    return jnp.maximum(beyond, 0), (beyond >= 0) & (distance + reach <= max_cells)
+
+
+def initial_door_counts() -> Array:
+    """f32[2] the "learn" model's starting evidence: (rays that saw a door, rays that
+    met one), see :data:`DOOR_PRIOR_RAYS`."""
+    return jnp.asarray([DOOR_PRIOR_SHARE * DOOR_PRIOR_RAYS, DOOR_PRIOR_RAYS], jnp.float32)
+
+
+def door_share(counts: Array) -> Array:
+    """f32[] the share of rays meeting a door that saw one, from f32[2] counts."""
+    return counts[0] / jnp.maximum(counts[1], 1e-6)
+
+
+def combine_door_scores(model: str, at_door: Array, closed: Array, opened: Array, door_seen: Array) -> Array:
+    """Per-ray scores under the door model (:data:`RAY_DOOR_MODELS`).
+
+    Args:
+        model: the ``ray_doors`` setting.
+        at_door: bool, the ray's first hit is a door cell.
+        closed: f32 score of the first hit; opened: f32 score of the cell beyond the door
+            (log p or p^3: the models choose between the two, never mix them).
+        door_seen: f32[] "learn": the share of rays meeting a door that saw one
+            (:func:`door_share`; thresholds at :data:`DOOR_PRIOR_RAYS`).
+
+    Returns:
+        f32 scores, the shape of ``closed``.
+    """
+    if model == "closed":
+        return closed
+    if model == "open":
+        return jnp.where(at_door, opened, closed)
+    if model == "either":
+        return jnp.where(at_door, jnp.maximum(closed, opened), closed)
+    if model == "learn":
+        either = jnp.maximum(closed, opened)
+        learnt = jnp.where(door_seen < DOOR_SEEN_OPEN, opened, either)
+        return jnp.where(at_door & (door_seen < DOOR_SEEN_SHUT), learnt, closed)
+    raise ValueError(f"unknown ray_doors {model!r}; valid: {', '.join(RAY_DOOR_MODELS)}")
+
+
+def learn_door_counts(
+    counts: Array, log_weight: Array, door_rays: Array, door_rays_seen: Array, rate: Array
+) -> Array:
+    """One update of the "learn" model's evidence: f32[2] (rays that saw a door, rays
+    that met one), forgotten at ``rate`` per update that brings new evidence.
+
+    The scan's counts are weighted by the posterior: sum_i w_i seen_i and sum_i w_i met_i
+    over particles i. Behind a shut door a camera sees the door; through an open one it
+    sees what lies beyond, and the share falls to the rate of mislabelled columns. An
+    update whose particles' rays meet no door leaves the counts as they are.
+
+    Args:
+        counts: f32[2] the current evidence.
+        log_weight: f32[N] normalised log weights after the scan (-inf: inactive).
+        door_rays: f32[N] per particle, how many of its labelled rays met a door.
+        door_rays_seen: f32[N] how many of those the scan labels "door".
+        rate: f32[] in [0, 1].
+
+    Returns:
+        f32[2] the new evidence.
+    """
+    weight = jnp.where(jnp.isfinite(log_weight), jnp.exp(log_weight), 0.0)
+    scan = jnp.stack([jnp.sum(weight * door_rays_seen), jnp.sum(weight * door_rays)])
+    return jnp.where(scan[1] > 1e-6, (1.0 - rate) * counts + scan, counts)

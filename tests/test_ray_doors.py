@@ -1,0 +1,258 @@
+"""Rays through doorways (``ray_doors``): the continuation table against the exact DDA
+oracle, the three door models on a hand-made scene for every ray caster, and the
+simulator's open-door world."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import tiny_maps
+from oracle import cell_centre_world, dda, oracle_fields
+
+from sedar_jax.config import FilterConfig, Settings, make_params, settings_from_mapping
+from sedar_jax.errors import InputError
+from sedar_jax.fields import build_fields
+from sedar_jax.io.maps import FREE
+from sedar_jax.pf.ray_doors import (
+    DOOR_PRIOR_SHARE,
+    DOOR_SEEN_OPEN,
+    DOOR_SEEN_SHUT,
+    attach_door_table,
+    build_door_table,
+    combine_door_scores,
+    door_share,
+    initial_door_counts,
+    learn_door_counts,
+)
+from sedar_jax.pf.ray_lut import attach_first_hit_table, bin_centres
+from sedar_jax.pf.sensors import beam_tables, log_likelihoods, make_scan
+from sedar_jax.sim.sensor import cast_rays, make_world
+
+CORNER_GAP = 2e-3
+
+
+@pytest.mark.parametrize("name", ["box_room", "corridor_with_rooms"])
+def test_door_table_is_exact_on_the_rays_it_stores(name: str) -> None:
+    """From every door cell's centre along every bin's centre, the table's cell is the
+    exact traversal's first stopping cell once doors stop nothing (corner ties aside),
+    and a ray that leaves the map is a miss."""
+    semantic_map = getattr(tiny_maps, name)()
+    num_bins = 32
+    fields = jax.device_put(build_fields(semantic_map)[0])
+    doors, unfinished = build_door_table(fields, num_bins)
+    assert unfinished == 0
+    of = oracle_fields(semantic_map)
+    door = semantic_map.labels == tiny_maps.DOOR
+    through = of.stop & ~door
+    height, width = door.shape
+    rows, cols = np.nonzero(door)
+    assert doors.beyond.shape == doors.reach.shape == (len(rows), num_bins)
+    assert np.array_equal(np.flatnonzero(doors.index >= 0), rows * width + cols)
+    angles = bin_centres(num_bins)
+    agree = total = 0
+    for row, col in zip(rows, cols, strict=True):
+        entry = doors.index[row * width + col]
+        for k in range(num_bins):
+            u0, v0 = col + 0.5, height - 1 - row + 0.5
+            ref = dda(through, u0, v0, math.cos(angles[k]), math.sin(angles[k]), 1e9)
+            beyond = int(doors.beyond[entry, k])
+            if ref.kind != "hit":
+                assert beyond == -1 or ref.min_tie_gap < CORNER_GAP
+                continue
+            total += 1
+            same = beyond == ref.row * width + ref.col
+            agree += same
+            assert same or ref.min_tie_gap < CORNER_GAP
+            if same:
+                assert abs(float(doors.reach[entry, k]) - ref.distance) < 1e-2  # the marcher nudges 1e-3
+            assert beyond < 0 or not door.reshape(-1)[beyond]  # a door never ends a continuation
+    assert total > 100 and agree / total >= 0.99
+
+
+def test_a_map_without_doors_has_an_empty_table() -> None:
+    fields = jax.device_put(build_fields(tiny_maps.no_door_room())[0])
+    doors, _ = build_door_table(fields, 16)
+    assert np.all(doors.index == -1) and doors.beyond.shape == (1, 16) and np.all(doors.beyond == -1)
+
+
+# Four identical rooms above a corridor (tiny_maps.corridor_with_rooms; image row 0 is
+# the top): a camera in the corridor looks straight up through the second room's door;
+# beyond it the ray meets the room's far (top) wall, row 0.
+SCENE = tiny_maps.corridor_with_rooms()
+ROOM = 30
+DOOR_ROW, DOOR_COL = ROOM, ROOM + ROOM // 2
+CAMERA_ROW = ROOM + 6
+
+
+def _scene_fields(ray_method: str) -> tuple:
+    fields = jax.device_put(build_fields(SCENE, ray_bins=32 if ray_method == "directional" else 0)[0])
+    if ray_method == "lut":
+        fields = attach_first_hit_table(fields, 128)
+    return attach_door_table(fields, 128)
+
+
+@pytest.mark.parametrize("ray_method", ["march", "directional", "lut"])
+def test_door_models_on_a_ray_through_a_doorway(ray_method: str) -> None:
+    """Observed "wall": closed scores the wall field at the door cell (the door's middle
+    is 0.4 m from its jamb), open and either the far wall (distance 0). Observed "door":
+    closed and either score the door cell (distance 0), open the far wall."""
+    fields = _scene_fields(ray_method)
+    _, report = build_fields(SCENE)
+    params = jax.device_put(make_params(Settings(), report.class_names, 4.0, None))
+    x, y = cell_centre_world(SCENE, CAMERA_ROW, DOOR_COL)
+    pose = jnp.asarray([[x, y, math.pi / 2]], jnp.float32)  # facing up the image (+y)
+    bearing = jnp.zeros(1, jnp.float32)
+    slot = {name: i for i, name in enumerate(report.class_names)}
+    scores = {}
+    for model in ("closed", "open", "either"):
+        config = FilterConfig(
+            mode="rays", capacity=1, min_particles=1, ray_method=ray_method, ray_doors=model
+        )
+        tables = beam_tables(fields, params, config)
+        for seen in ("wall", "door"):
+            cid = {"wall": tiny_maps.WALL, "door": tiny_maps.DOOR}[seen]
+            scan = make_scan(bearing, jnp.asarray([cid]), jnp.full(1, jnp.nan), np.arange(1))
+            log_lik = log_likelihoods(fields, params, pose, scan, config, tables).log_lik
+            scores[model, seen] = float(log_lik[0])
+    width = SCENE.labels.shape[1]
+    cell_score = np.asarray(tables.score)
+    at_door = cell_score[:, DOOR_ROW * width + DOOR_COL]
+    far_wall = cell_score[:, 0 * width + DOOR_COL]
+    np.testing.assert_allclose(scores["closed", "wall"], at_door[slot["wall"]], rtol=1e-5)
+    np.testing.assert_allclose(scores["open", "wall"], far_wall[slot["wall"]], rtol=1e-5)
+    np.testing.assert_allclose(scores["either", "wall"], far_wall[slot["wall"]], rtol=1e-5)
+    np.testing.assert_allclose(scores["closed", "door"], at_door[slot["door"]], rtol=1e-5)
+    np.testing.assert_allclose(scores["either", "door"], at_door[slot["door"]], rtol=1e-5)
+    np.testing.assert_allclose(scores["open", "door"], far_wall[slot["door"]], rtol=1e-5)
+    assert scores["either", "wall"] > scores["closed", "wall"] + 1.0
+    assert scores["either", "door"] > scores["open", "door"] + 1.0
+
+
+def test_rays_that_meet_no_door_score_the_same_under_every_model() -> None:
+    """Away from doors the models agree to the bit (random poses in a room, 64 rays)."""
+    fields = _scene_fields("lut")
+    _, report = build_fields(SCENE)
+    params = jax.device_put(make_params(Settings(), report.class_names, 4.0, None))
+    rng = np.random.default_rng(0)
+    poses = np.stack([rng.uniform(0.5, 2.5, 200), rng.uniform(1.0, 2.5, 200), rng.uniform(-3, 3, 200)], 1)
+    bearing = jnp.asarray(np.linspace(-0.5, 0.5, 64), jnp.float32)
+    scan = make_scan(bearing, jnp.full(64, tiny_maps.WALL), jnp.full(64, jnp.nan), np.arange(64))
+    out = {}
+    for model in ("closed", "either"):
+        config = FilterConfig(mode="rays", capacity=200, min_particles=1, ray_method="lut", ray_doors=model)
+        tables = beam_tables(fields, params, config)
+        out[model] = np.asarray(
+            log_likelihoods(fields, params, jnp.asarray(poses, jnp.float32), scan, config, tables)[0]
+        )
+    through_door = out["either"] != out["closed"]
+    assert np.all(out["either"] >= out["closed"])  # a door never costs a ray under "either"
+    assert 0 < through_door.sum() < len(poses)  # some particles look through the door, most not
+
+
+def test_ray_doors_setting_is_validated() -> None:
+    with pytest.raises(InputError, match="ray_doors"):
+        settings_from_mapping({"ray_doors": "ajar"}, "cfg.yaml")
+    with pytest.raises(ValueError, match="ray_doors"):
+        FilterConfig(ray_doors="ajar")
+
+
+def test_the_simulator_can_leave_the_doors_open() -> None:
+    """A closed-door world shows the door to a camera looking at it; an open-door world
+    shows what lies beyond, and the robot drives through the doorway either way."""
+    rng = np.random.default_rng(0)
+    x, y = cell_centre_world(SCENE, CAMERA_ROW, DOOR_COL)
+    labels = {}
+    for doors_open in (False, True):
+        world = make_world(SCENE, rng, furniture=False, door_shift_m=0.0, doors_open=doors_open)
+        distance, label = cast_rays(world, np.array([x]), np.array([y]), np.array([math.pi / 2]), 20.0)
+        labels[doors_open] = (float(distance[0]), int(label[0]))
+        assert world.as_map().occupancy[DOOR_ROW, DOOR_COL] == FREE
+    assert labels[False][1] == tiny_maps.DOOR and labels[True][1] == tiny_maps.WALL
+    assert labels[True][0] > labels[False][0] + 2.0
+
+
+def test_cli_simulates_open_doors_and_localises_with_either(tmp_path, capsys) -> None:
+    """``sedar simulate --doors-open`` writes a sequence whose columns see through the
+    doorways (fewer "door" columns than the closed-door world of the same seed), and
+    ``ray_doors: either`` from a config file runs on it; camera frames are refused."""
+    from sedar_jax.cli import main
+    from sedar_jax.io.tum import read_tum
+
+    config = tmp_path / "doors.yaml"
+    counts = {}
+    for flag in ([], ["--doors-open"]):
+        out = tmp_path / ("open" if flag else "closed")
+        assert main(["simulate", "--out", str(out), "--frames", "40", "--seed", "3", *flag]) == 0
+        counts[bool(flag)] = int(np.sum(np.load(out / "sequence.npz")["label"] == 2))  # office: door id 2
+    assert counts[True] < counts[False] / 2
+    config.write_text("ray_doors: either\nmin_particles: 200\nmax_particles: 200\n")
+    est = tmp_path / "open" / "rays.tum"
+    code = main(["localise", str(tmp_path / "open"), "--mode", "rays", "--init", "room",
+                 "--config", str(config), "--out", str(est), "--quiet"])  # fmt: skip
+    assert code == 0
+    stamps, poses = read_tum(est)
+    assert len(stamps) == 40 and np.all(np.isfinite(poses))
+    assert "ray_doors: either" in (tmp_path / "open" / "rays.config.yaml").read_text()
+    capsys.readouterr()
+    assert main(["simulate", "--out", str(tmp_path / "x"), "--doors-open", "--rgb"]) == 2
+    assert "--doors-open" in capsys.readouterr().err
+
+
+def test_learn_chooses_the_model_from_the_share_of_door_rays_that_see_a_door() -> None:
+    closed, opened = jnp.asarray([-3.0, -1.0, -2.0]), jnp.asarray([-1.0, -3.0, -0.5])
+    at_door = jnp.asarray([True, True, False])
+    for share, expected in (
+        (DOOR_SEEN_SHUT, [-3.0, -1.0, -2.0]),  # shut: the first hit
+        (0.5 * (DOOR_SEEN_OPEN + DOOR_SEEN_SHUT), [-1.0, -1.0, -2.0]),  # undecided: the better
+        (0.5 * DOOR_SEEN_OPEN, [-1.0, -3.0, -2.0]),  # open: beyond the door
+    ):
+        got = combine_door_scores("learn", at_door, closed, opened, jnp.float32(share))
+        np.testing.assert_array_equal(np.asarray(got), expected)
+    assert DOOR_PRIOR_SHARE >= DOOR_SEEN_SHUT > DOOR_SEEN_OPEN  # it starts with the doors shut
+
+
+def test_door_counts_follow_the_posterior_weighted_scan() -> None:
+    counts = initial_door_counts()
+    rate = jnp.float32(0.1)
+    log_w = jnp.log(jnp.asarray([0.9, 0.1, 0.0]))  # the third particle is inactive
+    rays = jnp.asarray([4.0, 2.0, 50.0])
+    seen = jnp.asarray([4.0, 0.0, 0.0])
+    new = learn_door_counts(counts, log_w, rays, seen, rate)
+    expected = 0.9 * np.asarray(counts) + [0.9 * 4.0, 0.9 * 4.0 + 0.1 * 2.0]
+    np.testing.assert_allclose(np.asarray(new), expected, rtol=1e-6)
+    assert float(door_share(new)) > float(door_share(counts))
+    blind = learn_door_counts(counts, log_w, rays, jnp.zeros(3), rate)
+    assert float(door_share(blind)) < float(door_share(counts))
+    unchanged = learn_door_counts(counts, log_w, jnp.asarray([0.0, 0.0, 9.0]), seen, rate)
+    np.testing.assert_array_equal(np.asarray(unchanged), np.asarray(counts))
+
+
+def test_learn_tells_open_doors_from_shut_ones_and_tracks_in_both() -> None:
+    """Room-level runs in the small building (one seed, 1000 particles): with the doors
+    shut the share of door rays that see a door stays in "closed" territory, with them
+    open it falls into "open" within a few updates; the open-door run tracks where the
+    closed-door model loses the robot."""
+    from sedar_jax.api import Localiser
+    from sedar_jax.sim.office import generate_small_building
+    from sedar_jax.sim.simulate import simulate_sequence
+
+    building = generate_small_building(0)
+    errors, shares = {}, {}
+    for doors_open in (False, True):
+        seq = simulate_sequence(building, 1, 200, furniture=False, door_shift_m=0.0, doors_open=doors_open)
+        for model in ("closed", "learn"):
+            settings = Settings(alpha1=0.05, alpha2=0.05, alpha3=0.05, alpha4=0.05, ray_doors=model)
+            loc = Localiser.for_sequence(seq, "rays", settings, fixed_particles=True)
+            result = loc.run_sequence(jax.random.key(1), seq, init="room")
+            error = np.hypot(*(result.poses[:, :2] - seq.groundtruth[:, :2]).T)
+            errors[doors_open, model] = float(error[100:].mean())
+            shares[doors_open, model] = result.info["door_seen"]
+    assert np.all(shares[False, "learn"][20:] >= DOOR_SEEN_SHUT)
+    assert np.all(shares[True, "learn"][40:] < DOOR_SEEN_OPEN)
+    assert np.all(shares[False, "closed"] == np.float32(DOOR_PRIOR_SHARE))  # not learnt
+    assert errors[True, "learn"] < 0.5 < errors[True, "closed"], errors
+    assert errors[False, "learn"] < 0.5, errors

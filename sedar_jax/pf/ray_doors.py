@@ -20,11 +20,11 @@ with open doors (``bench/reliability.py map-errors --conditions doors_open``) ma
 * ``"learn"``: "closed", "open" or "either", chosen online from the scans: the filter
   counts the rays that meet a door in the map and how many of them the scan labels
   "door" (posterior-weighted, slowly forgotten: :func:`learn_door_counts`). A high
-  share means shut doors, a share near the mislabel rate open ones, and "either" holds
-  until the scans have said which (:data:`DOOR_PRIOR_RAYS`).
-  The doors of a building are rarely all in one state; this treats them as one, which
-  is what a sequence made by a raycaster that stops (or does not stop) at door cells
-  shows.
+  share means shut doors, a share near the mislabel rate open ones, "either" is the
+  undecided band between (thresholds at :data:`DOOR_PRIOR_RAYS`). It starts as
+  "closed". The doors of a building are rarely all in one state; this treats them as
+  one, which is what a sequence made by a raycaster that stops (or does not stop) at
+  door cells shows.
 
 The continuation beyond a door is read from a small table (:func:`build_door_table`):
 for every door cell and heading bin, the first non-door stopping cell along the ray
@@ -54,7 +54,8 @@ from sedar_jax.pf.ray_lut import BUILD_STAGES, bin_centres
 from sedar_jax.pf.raycast import cast_rays, heading_bins
 
 #: "learn": the evidence starts as if DOOR_PRIOR_RAYS rays had met a door and a share
-#: DOOR_PRIOR_SHARE of them had seen one: undecided. At or above DOOR_SEEN_SHUT the
+#: DOOR_PRIOR_SHARE of them had seen one (doors shut, as the paper's raycast assumes;
+#: a few updates of evidence outweigh it). At or above DOOR_SEEN_SHUT the
 #: doors count as shut ("closed"), below DOOR_SEEN_OPEN as open ("open"), in between
 #: each ray takes the better of the two ("either"). Measured with the simulator (300
 #: frames, 12 real floorplans): 0.20-0.67 of all labelled columns say "door" when the

@@ -74,7 +74,9 @@ class Likelihoods(NamedTuple):
         rays_unfinished: i32[] rays that ran out of steps and scored as misses (always
             0 in range modes and with the first-hit table).
         door_rays: f32[N] ``ray_doors="learn"``: per particle, how many of its labelled
-            rays met a door in the map; else 0.
+            rays met a door in the map; else 0. With the first-hit table and more than
+            ``DOOR_COUNT_PARTICLES`` particles only a strided subset is counted, each
+            count multiplied by the stride (the others are 0).
         door_rays_seen: f32[N] how many of those the scan labels "door"; else 0.
     """
 
@@ -320,9 +322,9 @@ def rays_log_likelihoods(
     num = poses.shape[0]
     door_rays = door_rays_seen = jnp.zeros(num, jnp.float32)
 
-    def score(model: str, flat: Array, hit: Array, distance: Array, angle: Array) -> Array:
+    def score(doors: str, flat: Array, hit: Array, distance: Array, angle: Array) -> Array:
         return _ray_log_likelihoods(
-            fields, tables, config, model, slot, has_label, flat, hit, distance, angle, max_cells, door_seen
+            fields, tables, config, doors, slot, has_label, flat, hit, distance, angle, max_cells, door_seen
         )
 
     if config.ray_method == "lut":
@@ -355,14 +357,16 @@ def rays_log_likelihoods(
                 else beyond()
             )
         if learn:
-            # The share is a posterior-weighted mean: a strided subset of the particles
-            # (a stratified sample after systematic resampling) estimates it for a
-            # fraction of the cost of counting every ray.
+            # The counts are posterior-weighted sums: a strided subset of the particles
+            # (a stratified sample after systematic resampling), each standing for
+            # ``stride`` of them, estimates them for a fraction of the cost.
             stride = max(1, num // DOOR_COUNT_PARTICLES)
             some = slice(0, None, stride)
             flat, hit, _ = lookup(u0p[some], v0p[some], heading[some])
             counted = _count_door_rays(fields, slot, has_label, flat, hit)
-            door_rays, door_rays_seen = (jnp.zeros(num, jnp.float32).at[some].set(n) for n in counted)
+            door_rays, door_rays_seen = (
+                jnp.zeros(num, jnp.float32).at[some].set(stride * n) for n in counted
+            )
         return Likelihoods(log_lik, jnp.int32(0), door_rays, door_rays_seen)
 
     angle = heading[:, None] + bearing[None, :]  # f32[n, K] map-frame ray headings

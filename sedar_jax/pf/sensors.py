@@ -12,9 +12,11 @@ with d the (capped) distance-field value at the beam's end:
 * ``range-combined`` -- per beam ``w_occ * p_range + w_lbl * p_label`` (paper 0.25 / 0.75);
   a ranged column with no label keeps its range term.
 * ``rays`` -- range-less semantic raycasting: march to the first stopping cell and
-  score the observed label's field there. A ray that leaves the map, runs out of steps
-  or passes ``ray_max_range`` scores the capped (worst) distance, never "no term":
-  otherwise particles looking out of the building would be rewarded.
+  score the observed label's field there (or beyond it when that cell is a door the
+  scans show to stand open: ``ray_doors``, :mod:`sedar_jax.pf.ray_doors`). A ray that
+  leaves the map, runs out of steps or passes ``ray_max_range`` scores the capped
+  (worst) distance, never "no term": otherwise particles looking out of the building
+  would be rewarded.
 
 Each beam's likelihood depends only on the cell it ends in and its label, so the
 mixtures are tabulated per cell once per run (:func:`beam_tables`) and a beam costs one
@@ -463,8 +465,9 @@ def _count_door_rays(
 ) -> tuple[Array, Array]:
     """Per particle (f32[n] each, from first hits ``flat`` i32[n, K] and ``hit``): its
     labelled rays whose first hit is a door, and how many of those the scan labels
-    "door". Both counts are packed in one integer sum: two float sums of the same rays
-    made XLA CPU run them several times slower."""
+    "door". Both counts are packed in one integer sum: XLA CPU ran two sums over the
+    same gathered rays as two passes, each redoing the gather (13.5 ms against 2.7 ms
+    for one sum on 3.2M rays, measured in isolation)."""
     at_door, _ = door_rows(_door_table(fields, None), flat, hit)
     base = flat.shape[-1] + 1
     weight = jnp.where(has_label, 1 + base * (slot == fields.door_slot).astype(jnp.int32), 0)

@@ -17,12 +17,15 @@ observations add no term.
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from scipy import ndimage
 
 from sedar_jax.io.maps import FREE, OCCUPIED, SemanticMap
+
+if TYPE_CHECKING:  # pf.ray_doors imports this module
+    from sedar_jax.pf.ray_doors import DoorTable
 
 #: Stand-in for "no such cell anywhere" (e.g. the door distance of a map without
 #: doors). Finite, so ``0 * FAR`` is 0 and never NaN; large enough that any penalty or
@@ -82,7 +85,7 @@ class MapFields(NamedTuple):
     ray_dir: np.ndarray | None = None
     ray_lut: np.ndarray | None = None
     door_slot: np.ndarray = np.int32(-1)
-    ray_doors: Any = None
+    ray_doors: DoorTable | None = None
 
 
 class FieldsReport(NamedTuple):

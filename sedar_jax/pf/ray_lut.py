@@ -29,7 +29,6 @@ warning.
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import math
 import os
@@ -101,7 +100,16 @@ def build_first_hit_table(
     angles = bin_centres(num_bins)
     cos_b = np.cos(angles).astype(np.float32)
     sin_b = np.sin(angles).astype(np.float32)
-    cast_jit = jax.jit(functools.partial(cast_codes, fields, scale=table_scale(height, width)))
+    max_cells = float(math.hypot(height, width) + 2.0)
+    scale = table_scale(height, width)
+
+    def cast(u0: Array, v0: Array, du: Array, dv: Array) -> tuple[Array, Array]:
+        hits = cast_rays(fields, u0, v0, du, dv, jnp.float32(max_cells), BUILD_STAGES)
+        mid = _chord_middle(u0, v0, du, dv, hits.distance)
+        code = jnp.clip(jnp.round(mid * scale), 0, _MAX_CODE).astype(jnp.int32)
+        return jnp.where(hits.hit, code, LUT_MISS), hits.num_unfinished
+
+    cast_jit = jax.jit(cast)
     total = height * width * num_bins
     flat = np.arange(total, dtype=np.int64)
     out = np.empty(total, np.uint16)
@@ -119,35 +127,6 @@ def build_first_hit_table(
         out[start : start + size] = np.asarray(codes)[:size]
         unfinished += int(lost) if size == chunk else 0
     return out.reshape(height, width, num_bins), unfinished
-
-
-def cast_codes(
-    fields: MapFields, u0: Array, v0: Array, du: Array, dv: Array, scale: float
-) -> tuple[Array, Array]:
-    """Table codes (i32, 1 / ``scale`` cells, ``LUT_MISS`` for a miss) of rays f32[R]
-    cast with the exact marcher on ``fields.ray_dist`` over any length, and the number
-    that ran out of steps."""
-    height, width = fields.ray_dist.shape
-    max_cells = jnp.float32(math.hypot(height, width) + 2.0)
-    hits = cast_rays(fields, u0, v0, du, dv, max_cells, BUILD_STAGES)
-    mid = _chord_middle(u0, v0, du, dv, hits.distance)
-    code = jnp.clip(jnp.round(mid * scale), 0, _MAX_CODE).astype(jnp.int32)
-    return jnp.where(hits.hit, code, LUT_MISS), hits.num_unfinished
-
-
-def decode_codes(
-    code: Array, fu: Array, fv: Array, b: Array, height: int, width: int, num_bins: int
-) -> tuple[Array, Array]:
-    """Hit cells of table codes i32 (any shape) of rays from the centres of cells
-    (``fu``, ``fv``: floored map-frame position) along bins ``b``: (i32 flat index,
-    clipped; f32 distance in cells from the cell centre). Misses decode to garbage."""
-    t = code.astype(jnp.float32) * (1.0 / table_scale(height, width))
-    centre = bin_centres(num_bins)
-    cu = fu + 0.5 + t * jnp.asarray(np.cos(centre), jnp.float32)[b]
-    cv = fv + 0.5 + t * jnp.asarray(np.sin(centre), jnp.float32)[b]
-    hit_col = jnp.floor(cu).astype(jnp.int32)
-    hit_row = (height - 1) - jnp.floor(cv).astype(jnp.int32)
-    return jnp.clip(hit_row, 0, height - 1) * width + jnp.clip(hit_col, 0, width - 1), t
 
 
 def lookup_rays(
@@ -193,7 +172,13 @@ def _read_hits(
     height, width, num_bins = table.shape
     fu, fv, inside, cell = origin
     code = table.reshape(-1)[cell * num_bins + b].astype(jnp.int32)
-    flat, t = decode_codes(code, fu, fv, b, height, width, num_bins)
+    t = code.astype(jnp.float32) * (1.0 / table_scale(height, width))
+    centre = bin_centres(num_bins)
+    cu = fu + 0.5 + t * jnp.asarray(np.cos(centre), jnp.float32)[b]
+    cv = fv + 0.5 + t * jnp.asarray(np.sin(centre), jnp.float32)[b]
+    hit_col = jnp.floor(cu).astype(jnp.int32)
+    hit_row = (height - 1) - jnp.floor(cv).astype(jnp.int32)
+    flat = jnp.clip(hit_row, 0, height - 1) * width + jnp.clip(hit_col, 0, width - 1)
     hit = inside & (code != LUT_MISS) & (t <= max_cells)
     return flat, hit, t
 

@@ -8,9 +8,11 @@ with range-combined and rays (the demo's settings), and for the plain occupancy 
     python bench/floorplans.py [--frames 300] [--seed 0] [--out /tmp/floorplans]
         [--init room|global] [--config FILE|none] [--modes rays ...] [--maps NAME ...]
         [--doors-open] [--ray-doors closed|open|either|learn] [--ray-door-rate R]
+        [--range-doors free|labelled|shut]
 
 ``--doors-open`` simulates a building whose doors stand open (rays pass through
-doorways); ``--ray-doors`` and ``--ray-door-rate`` override the filter's settings.
+doorways); ``--ray-doors``, ``--ray-door-rate`` and ``--range-doors`` override the
+filter's settings.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pathlib import Path
 import yaml
 
 from sedar_jax.cli import localise
-from sedar_jax.config import RAY_DOOR_MODELS
+from sedar_jax.config import RANGE_DOOR_MODELS, RAY_DOOR_MODELS
 from sedar_jax.demo import demo_settings_path
 from sedar_jax.io.maps import load_map
 from sedar_jax.io.yaml_file import read_yaml_mapping
@@ -49,9 +51,14 @@ def main() -> None:
     parser.add_argument("--doors-open", action="store_true", help="simulate open doors")
     parser.add_argument("--ray-doors", choices=RAY_DOOR_MODELS, help="override the ray_doors setting")
     parser.add_argument("--ray-door-rate", type=float, help="override the ray_door_rate setting")
+    parser.add_argument("--range-doors", choices=RANGE_DOOR_MODELS, help="override the range_doors setting")
     args = parser.parse_args()
     config_path = None if args.config == "none" else args.config
-    overrides = {"ray_doors": args.ray_doors, "ray_door_rate": args.ray_door_rate}
+    overrides = {
+        "ray_doors": args.ray_doors,
+        "ray_door_rate": args.ray_door_rate,
+        "range_doors": args.range_doors,
+    }
     overrides = {key: value for key, value in overrides.items() if value is not None}
     if overrides:
         settings = read_yaml_mapping(config_path) if config_path else {}
@@ -95,6 +102,7 @@ def main() -> None:
                         "doors_open": args.doors_open,
                         "ray_doors": args.ray_doors,
                         "ray_door_rate": args.ray_door_rate,
+                        "range_doors": args.range_doors,
                         "frames": args.frames,
                         "seconds": round(time.monotonic() - t0, 1),
                         "aligned_rmse": None if ev["aligned"] is None else round(ev["aligned"]["rmse"], 3),

@@ -33,7 +33,7 @@ import jax
 import numpy as np
 
 from sedar_jax.api import Localiser, enable_compilation_cache
-from sedar_jax.config import RAY_DOOR_MODELS, Settings, make_params
+from sedar_jax.config import RANGE_DOOR_MODELS, RAY_DOOR_MODELS, Settings, make_params
 from sedar_jax.io.maps import SemanticMap
 from sedar_jax.io.sequence import Sequence
 from sedar_jax.sim.office import generate_small_building
@@ -201,6 +201,8 @@ def map_errors(args: argparse.Namespace) -> None:
                     cap["ray_doors"] = args.ray_doors
                 if args.ray_door_rate is not None:
                     cap["ray_door_rate"] = args.ray_door_rate
+                if args.range_doors is not None:
+                    cap["range_doors"] = args.range_doors
                 settings = tracking_settings(args.particles, ghost_factor=ghost, **cap)
                 mean_err, within = [], []
                 for seed, seq in enumerate(seqs):
@@ -218,12 +220,14 @@ def map_errors(args: argparse.Namespace) -> None:
                             "ray_max_range": settings.ray_max_range,
                             "ray_doors": settings.ray_doors,
                             "ray_door_rate": settings.ray_door_rate,
+                            "range_doors": settings.range_doors,
                             "particles": args.particles,
                             "seeds": args.seeds,
                             "frames": args.frames,
                             "mean_error_m": round(float(np.mean(mean_err)), 3),
                             "worst_seed_mean_error_m": round(float(np.max(mean_err)), 3),
                             "frames_within_0.5m": round(float(np.mean(within)), 3),
+                            "seed_mean_errors_m": [round(e, 3) for e in mean_err],
                         }
                     ),
                     flush=True,
@@ -252,6 +256,7 @@ def main() -> None:
     m.add_argument("--ray-max-range", type=float, default=None, help="m; default: the setting's default")
     m.add_argument("--ray-doors", choices=RAY_DOOR_MODELS, help="rays at doors (default: the setting)")
     m.add_argument("--ray-door-rate", type=float, help="ray_door_rate (default: the setting)")
+    m.add_argument("--range-doors", choices=RANGE_DOOR_MODELS, help="range_doors (default: the setting)")
     args = ap.parse_args()
     enable_compilation_cache()
     {"kidnap": kidnap, "map-errors": map_errors}[args.experiment](args)

@@ -38,6 +38,8 @@ RESAMPLERS = ("systematic", "stratified", "multinomial")
 RAY_METHODS = ("march", "directional", "lut")
 #: What a ray does at a door cell (see :mod:`sedar_jax.pf.ray_doors`).
 RAY_DOOR_MODELS = ("closed", "open", "either", "learn")
+#: Which beams' range terms see door cells as obstacles (see :func:`sedar_jax.pf.sensors.beam_tables`).
+RANGE_DOOR_MODELS = ("free", "labelled", "shut")
 
 #: nav2 AMCL parameters that exist there but have no meaning here (warned, then ignored).
 NAV2_IGNORED = frozenset(
@@ -139,6 +141,12 @@ class Settings:
     # starts as "closed" and keeps to it while doors are seen.
     ray_doors: str = "learn"
     ray_door_rate: float = 0.1
+    # Where a range ends at a door cell (range-combined's range term, amcl): the map
+    # draws doorways free, so a range that ends on a shut door's leaf meets no obstacle
+    # there. "labelled": a beam the scan labels "door" saw the leaf, and its range term
+    # counts door cells as obstacles (other beams: the occupancy field as drawn);
+    # "shut": every beam's does; "free": none (the map as drawn).
+    range_doors: str = "labelled"
     # ours
     kld: bool = True
     resampler: str = "systematic"
@@ -205,6 +213,7 @@ _CHOICES = {
     "resampler": RESAMPLERS,
     "ray_method": RAY_METHODS,
     "ray_doors": RAY_DOOR_MODELS,
+    "range_doors": RANGE_DOOR_MODELS,
 }
 
 
@@ -422,6 +431,10 @@ class FilterConfig:
             next stop that is not a door), "either" (the better of the two per ray) or
             "learn" (closed, open or either, as the scans show doors where rays meet
             them).
+        range_doors: which beams' range terms (``range-combined``, ``amcl``) count
+            door cells as obstacles, one of :data:`RANGE_DOOR_MODELS`: "free" (none:
+            the map as drawn), "labelled" (beams the scan labels "door": they saw a
+            shut door's leaf) or "shut" (every beam).
         resampler: "systematic", "stratified" or "multinomial".
         resample_interval: resample every n-th filter update.
         cluster_radius: metres; radius of the mean-shift disc of the best cluster.
@@ -442,6 +455,7 @@ class FilterConfig:
     ray_max_steps: int = 64
     ray_method: str = "march"
     ray_doors: str = "closed"
+    range_doors: str = "free"
     resampler: str = "systematic"
     resample_interval: int = 1
     cluster_radius: float = 1.0
@@ -457,6 +471,10 @@ class FilterConfig:
             raise ValueError(f"unknown ray method {self.ray_method!r}; valid: {', '.join(RAY_METHODS)}")
         if self.ray_doors not in RAY_DOOR_MODELS:
             raise ValueError(f"unknown ray_doors {self.ray_doors!r}; valid: {', '.join(RAY_DOOR_MODELS)}")
+        if self.range_doors not in RANGE_DOOR_MODELS:
+            raise ValueError(
+                f"unknown range_doors {self.range_doors!r}; valid: {', '.join(RANGE_DOOR_MODELS)}"
+            )
         if self.resampler not in RESAMPLERS:
             raise ValueError(f"unknown resampler {self.resampler!r}; valid: {', '.join(RESAMPLERS)}")
         if not 1 <= self.min_particles <= self.capacity:
@@ -560,6 +578,7 @@ def make_config(settings: Settings, mode: str, fixed_particles: bool = False) ->
         ray_max_steps=settings.ray_max_steps,
         ray_method=settings.ray_method,
         ray_doors=settings.ray_doors,
+        range_doors=settings.range_doors,
         resampler=settings.resampler,
         resample_interval=settings.resample_interval,
         cluster_radius=settings.cluster_radius,

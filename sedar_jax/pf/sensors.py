@@ -10,7 +10,9 @@ with d the (capped) distance-field value at the beam's end:
   label's prior-derived sigma (paper: w_occ = 0, w_lbl = 1). A column without a range
   or without a label carries no term.
 * ``range-combined`` -- per beam ``w_occ * p_range + w_lbl * p_label`` (paper 0.25 / 0.75);
-  a ranged column with no label keeps its range term.
+  a ranged column with no label keeps its range term. The map draws doorways free, so
+  p_range of a column labelled "door" reads a field in which door cells are obstacles
+  (it saw a shut door's leaf): ``range_doors``.
 * ``rays`` -- range-less semantic raycasting: march to the first stopping cell and
   score the observed label's field there (or beyond it when that cell is a door the
   scans show to stand open: ``ray_doors``, :mod:`sedar_jax.pf.ray_doors`). A ray that
@@ -168,12 +170,28 @@ def _label_mixture(distance: Array, sigma: Array, present: Array, params: Filter
     return params.z_hit * seen + params.z_rand / params.range_max
 
 
-def beam_tables(fields: MapFields, params: FilterParams, config: FilterConfig) -> BeamTables:
-    """The :class:`BeamTables` of ``config.mode`` (cost: layers x H x W mixtures)."""
+def _range_mixtures(fields: MapFields, params: FilterParams) -> tuple[Array, Array]:
+    """f32[1, H * W + 1] range-term likelihood of a beam ending in each cell (+ a miss),
+    on the occupancy field as drawn (doorways free) and on one whose door cells are
+    obstacles too: a range that ends on a shut door's leaf."""
     cap = params.max_dist
-    occ = jnp.minimum(fields.occ_dist.reshape(1, -1), cap)
-    p_occ = _mixture(occ, params.sigma_hit, params)
-    p_occ = jnp.concatenate([p_occ, _mixture(cap, params.sigma_hit, params)[None, None]], axis=1)
+
+    def mixture(distance: Array) -> Array:
+        capped = jnp.minimum(distance.reshape(1, -1), cap)
+        miss = _mixture(cap, params.sigma_hit, params)[None, None]
+        return jnp.concatenate([_mixture(capped, params.sigma_hit, params), miss], axis=1)
+
+    return mixture(fields.occ_dist), mixture(jnp.minimum(fields.occ_dist, fields.door_dist))
+
+
+def beam_tables(fields: MapFields, params: FilterParams, config: FilterConfig) -> BeamTables:
+    """The :class:`BeamTables` of ``config.mode`` (cost: layers x H x W mixtures).
+
+    ``config.range_doors`` picks the range term's field per layer: the door layer
+    ("labelled") or every layer ("shut") counts door cells as obstacles."""
+    cap = params.max_dist
+    p_drawn, p_shut = _range_mixtures(fields, params)
+    p_occ = p_shut if config.range_doors == "shut" else p_drawn
     if config.mode == "amcl":
         p = p_occ
     else:
@@ -183,7 +201,9 @@ def beam_tables(fields: MapFields, params: FilterParams, config: FilterConfig) -
         lbl = jnp.concatenate([lbl, jnp.full((num_slots, 1), cap)], axis=1)  # + a miss
         p_lbl = _label_mixture(lbl, sigma, fields.label_present, params)
         if config.mode == "range-combined":
-            p_lbl = params.w_occ * p_occ + params.w_lbl * p_lbl
+            is_door = jnp.arange(num_slots)[:, None] == fields.door_slot
+            p_lbl_occ = jnp.where(is_door, p_shut, p_occ) if config.range_doors == "labelled" else p_occ
+            p_lbl = params.w_occ * p_lbl_occ + params.w_lbl * p_lbl
         p = jnp.concatenate([p_lbl, p_occ], axis=0)
     score = jnp.log(p) if config.beam_aggregation == "product" else p * p * p
     cells, outside = score[:, :-1], score[:, -1]

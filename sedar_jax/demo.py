@@ -2,11 +2,13 @@
 
 Simulates (or reuses) a run through the default office, then localises it with every
 approach of the paper's tables -- AMCL, Range (label only), Range (combined), Rays
-(eps_g = 3) and Rays (eps_g = 7) -- from room-level (250-1000 particles, Gaussian 2 m /
-2 rad around the first true pose) and global (15k-50k particles, uniform over the
-building) initialisation, over several seeds. The protocol follows the paper: Range
-rows use eps_g = 7 at room level and 3 globally; every run starts at its maximum
-particle count; statistics cover every frame, before convergence too.
+(eps_g = 3) and Rays (eps_g = 7), plus AMCL with the doors as obstacles (not in the
+paper: the office's doors are shut, its map draws doorways free) -- from room-level
+(250-1000 particles, Gaussian 2 m / 2 rad around the first true pose) and global
+(15k-50k particles, uniform over the building) initialisation, over several seeds.
+The protocol follows the paper: Range rows use eps_g = 7 at room level and 3
+globally; every run starts at its maximum particle count; statistics cover every
+frame, before convergence too.
 
 Writes ``report.json``, ``report.md``, the estimates and the figures into the output
 directory, and prints both tables beside the paper's published RMSE.
@@ -40,16 +42,27 @@ STATS = ("rmse", "mean", "median", "std", "min", "max")
 
 @dataclass(frozen=True)
 class Approach:
-    """One row of the paper's tables."""
+    """One row of the tables: the paper's, or ours where ``settings`` changes the
+    demo's settings (keys and values of :class:`~sedar_jax.config.Settings`)."""
 
     name: str
     title: str
     mode: str
     ghost_factor: dict[str, float]
+    settings: tuple[tuple[str, object], ...] = ()
 
 
 APPROACHES = (
     Approach("amcl", "AMCL", "amcl", {"room": 0.0, "global": 0.0}),
+    # Not in the paper: the office's doors are shut, and a range that ends on a door
+    # leaf finds no obstacle in the map, which draws doorways free (range_doors).
+    Approach(
+        "amcl-doors-shut",
+        "AMCL, doors as obstacles",
+        "amcl",
+        {"room": 0.0, "global": 0.0},
+        (("range_doors", "shut"),),
+    ),
     Approach("range-label", "Range (label only)", "range-label", {"room": 7.0, "global": 3.0}),
     Approach("range-combined", "Range (combined)", "range-combined", {"room": 7.0, "global": 3.0}),
     Approach("rays-eps3", "Rays (eps_g = 3)", "rays", {"room": 3.0, "global": 3.0}),
@@ -146,7 +159,7 @@ def format_table(init: str, summary: dict[str, dict]) -> str:
         s = summary[approach.name]
         conv = f"{s['converged_runs']}/{s['runs']} ({_fmt(s['convergence_median'])})"
         lines.append(
-            f"| {approach.title} | {PAPER_RMSE[init][approach.name]:.2f} "
+            f"| {approach.title} | {_fmt(PAPER_RMSE[init].get(approach.name))} "
             f"| {_fmt(s['aligned_rmse'], s['aligned_rmse_sd'])} | {_fmt(s['aligned_mean'])} "
             f"| {_fmt(s['aligned_median'])} | {_fmt(s['aligned_std'])} | {_fmt(s['aligned_min'])} "
             f"| {_fmt(s['aligned_max'])} | {_fmt(s['unaligned_rmse'], s['unaligned_rmse_sd'])} "
@@ -202,14 +215,16 @@ def run_demo(out: Path, quick: bool = False, seeds: int | None = None, progress:
             lo, hi = plan.particles_room if init == "room" else plan.particles_global
             num_seeds = plan.seeds_room if init == "room" else plan.seeds_global
             settings = settings_from_mapping({"min_particles": lo, "max_particles": hi}, "demo", base)
-            localisers: dict[str, Localiser] = {}
+            localisers: dict[tuple, Localiser] = {}
             estimates: dict[str, np.ndarray] = {}
             errors: dict[str, np.ndarray] = {}
             convergence: dict[str, int | None] = {}
             for approach in APPROACHES:
-                if approach.mode not in localisers:
-                    localisers[approach.mode] = Localiser.for_sequence(seq, approach.mode, settings)
-                loc = localisers[approach.mode]
+                key = (approach.mode, approach.settings)
+                if key not in localisers:
+                    own = settings_from_mapping(dict(approach.settings), "demo", settings)
+                    localisers[key] = Localiser.for_sequence(seq, approach.mode, own)
+                loc = localisers[key]
                 params = loc.with_params(ghost_factor=approach.ghost_factor[init])
                 runs = []
                 for seed in range(num_seeds):

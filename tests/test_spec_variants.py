@@ -62,6 +62,18 @@ def test_a_key_given_twice_is_an_error(tmp_path: Path) -> None:
     assert info.value.field == "resolution" and "twice" in str(info.value)
 
 
+def test_known_class_names_match_in_any_case(tmp_path: Path) -> None:
+    """``Wall`` / ``DOOR`` are the filter's wall and door; other names keep their case."""
+    path = _map_dir(tmp_path)
+    _edit_yaml(path, classes={1: "Wall", 2: " DOOR", 3: "window", 4: "Pillar"})
+    semantic = load_map(path)
+    assert semantic.classes == {1: "wall", 2: "door", 3: "window", 4: "Pillar"}
+    assert semantic.mask("door").sum() == (tiny_maps.box_room().labels == tiny_maps.DOOR).sum() > 0
+    _edit_yaml(path, classes={1: "wall", 2: "Wall"})
+    with pytest.raises(InputError, match="used twice"):
+        load_map(path)
+
+
 def test_palette_png_labels_are_read_as_ids(tmp_path: Path) -> None:
     """An indexed PNG (what PNG optimisers often make of a grey class-id image) holds
     the ids as palette indices; OpenCV would expand them to colours."""

@@ -147,8 +147,17 @@ def _parse_origin(path: Path, data: dict) -> tuple[float, float, float]:
     return values[0], values[1], values[2]
 
 
+#: Class names the filter gives a meaning to (spec: "names, not ids, carry meaning").
+KNOWN_CLASSES = ("wall", "door", "window")
+
+
 def parse_classes(source: Path | str, raw: object) -> dict[int, str]:
-    """Validate a ``classes`` mapping (id -> name); ids 1..255, names unique."""
+    """Validate a ``classes`` mapping (id -> name); ids 1..255, names unique.
+
+    Names are stripped, and the known names (:data:`KNOWN_CLASSES`) are matched in any
+    case: a tool that writes ``Door`` means a door, and taken literally its doorways
+    would be no doors at all (rays would pass them, the ghost prior would find none).
+    """
     if raw is None:
         return {}
     if not isinstance(raw, dict):
@@ -166,9 +175,12 @@ def parse_classes(source: Path | str, raw: object) -> dict[int, str]:
             raise _fail(source, "classes", f"class id {_short(key)} must be an integer in 1..255")
         if not isinstance(name, str) or not name.strip():
             raise _fail(source, "classes", f"class {cid} needs a non-empty name, got {_short(name)}")
-        if name.strip() in classes.values():
-            raise _fail(source, "classes", f"class name {name.strip()!r} is used twice")
-        classes[cid] = name.strip()
+        name = name.strip()
+        if name.lower() in KNOWN_CLASSES:
+            name = name.lower()
+        if name in classes.values():
+            raise _fail(source, "classes", f"class name {name!r} is used twice")
+        classes[cid] = name
     return dict(sorted(classes.items()))
 
 

@@ -27,6 +27,7 @@ from sedar_jax.pf.ray_doors import (
     door_share,
     initial_door_counts,
     learn_door_counts,
+    shut_share,
 )
 from sedar_jax.pf.ray_lut import attach_first_hit_table, bin_centres
 from sedar_jax.pf.sensors import beam_tables, log_likelihoods, make_scan
@@ -213,6 +214,28 @@ def test_learn_chooses_the_model_from_the_share_of_door_rays_that_see_a_door() -
         got = combine_door_scores("learn", at_door, closed, opened, jnp.float32(share))
         np.testing.assert_array_equal(np.asarray(got), expected)
     assert DOOR_PRIOR_SHARE >= DOOR_SEEN_SHUT > DOOR_SEEN_OPEN  # it starts with the doors shut
+
+
+def test_shut_share_corrects_for_the_segmenters_door_recall() -> None:
+    """With labels taken as true the shut share is the share that saw a door, bit for
+    bit; with a segmenter that names doors "door" half of the time and walls "door" a
+    tenth of the time, a seen share of 0.3 means half the doors are shut, 0.1 none."""
+    fields = build_fields(SCENE)[0]
+    _, report = build_fields(SCENE)
+    names = report.class_names
+    identity = make_params(Settings(), names, 4.0, None)
+    for share in (0.0, 0.13, 0.3, 1.0):
+        got = shut_share(jnp.float32(share), fields, identity)
+        assert float(got) == np.float32(share)
+    confusion = {"door": {"door": 0.5, "wall": 0.4}, "wall": {"wall": 0.9, "door": 0.1}}
+    weak = make_params(Settings(label_confusion=confusion), names, 4.0, None)
+    wall_prior = report.priors[names.index("wall")]
+    present = [p for name, p in zip(names, report.priors, strict=True) if name != "door" and p > 0]
+    false_alarm = 0.1 * wall_prior / sum(present)  # walls are named "door" 10 % of the time
+    for shut in (0.0, 0.5, 1.0):
+        seen = 0.5 * shut + false_alarm * (1.0 - shut)
+        np.testing.assert_allclose(float(shut_share(jnp.float32(seen), fields, weak)), shut, atol=1e-6)
+    assert float(shut_share(jnp.float32(0.0), fields, weak)) == 0.0  # clipped, not negative
 
 
 def test_door_counts_follow_the_posterior_weighted_scan() -> None:

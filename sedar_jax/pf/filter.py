@@ -34,7 +34,7 @@ from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
 from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path, motion_noise
-from sedar_jax.pf.ray_doors import door_share, initial_door_counts, learn_door_counts
+from sedar_jax.pf.ray_doors import door_share, initial_door_counts, learn_door_counts, shut_share
 from sedar_jax.pf.resample import RESAMPLERS, adaptive_exponent, effective_sample_size, normalise_log_weights
 from sedar_jax.pf.sensors import BeamTables, Scan, beam_indices, beam_tables, count_terms, log_likelihoods
 
@@ -112,6 +112,8 @@ class StepInfo(NamedTuple):
         exponent: f32[] the tempering exponent the update used (0 without an update).
         door_seen: f32[] the share of rays meeting a door that saw one, after the
             frame (``ray_doors="learn"``; its starting value under other models).
+            With a ``label_confusion``, learn's thresholds apply to it corrected for
+            the segmenter's door recall (:func:`~sedar_jax.pf.ray_doors.shut_share`).
     """
 
     pose: Array
@@ -301,8 +303,9 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         state = state._replace(pose=state.pose[:size], log_weight=state.log_weight[:size])
         active = _active_mask(size, state.num_active)
         moved, log_prior = motion_and_prior(k_motion, state, acc, fields, params)
-        door_seen = door_share(state.door_counts)
-        sensed = log_likelihoods(fields, params, moved, scan, config, tables, door_seen)
+        # learn's thresholds apply to the share of door rays whose door is shut.
+        door_shut = shut_share(door_share(state.door_counts), fields, params)
+        sensed = log_likelihoods(fields, params, moved, scan, config, tables, door_shut)
         log_lik, rays_unfinished = sensed.log_lik, sensed.rays_unfinished
         # Tempering: 60 columns of one camera are far from independent, and their plain
         # product makes the weights collapse onto a handful of particles at once.

@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from sedar_jax.config import RAY_DOOR_MODELS
+from sedar_jax.config import RAY_DOOR_MODELS, FilterParams
 from sedar_jax.fields import MapFields, ray_clearance
 from sedar_jax.pf.ray_lut import BUILD_STAGES, bin_centres
 from sedar_jax.pf.raycast import cast_rays, heading_bins
@@ -183,6 +183,26 @@ def door_share(counts: Array) -> Array:
     return counts[0] / jnp.maximum(counts[1], 1e-6)
 
 
+def shut_share(share: Array, fields: MapFields, params: FilterParams) -> Array:
+    """f32[] the share of door rays whose door is shut, from the share that saw a door.
+
+    A segmenter names a shut door "door" at its recall r = C[door, door] and what lies
+    beyond an open one "door" at its false-alarm rate f (C[door, t] over the other true
+    classes t, weighted by their priors on the map), so the share that saw a door is
+    r s + f (1 - s) for a shut share s. ``learn``'s thresholds apply to s. With the
+    default confusion (the identity: labels taken as true) s is the share itself; with
+    a segmenter that recalls half of the doors, a share of 0.15 is s = 0.3, doors shut.
+    """
+    door = jnp.maximum(fields.door_slot, 0)
+    confusion = params.label_confusion
+    others = fields.label_present & (jnp.arange(confusion.shape[0]) != door)
+    prior = jnp.where(others, fields.label_prior, 0.0)
+    recall = confusion[door, door]
+    false_alarm = jnp.sum(confusion[door] * prior) / jnp.maximum(jnp.sum(prior), 1e-12)
+    shut = (share - false_alarm) / jnp.maximum(recall - false_alarm, 0.05)
+    return jnp.where(fields.door_slot >= 0, jnp.clip(shut, 0.0, 1.0), share)
+
+
 def combine_door_scores(model: str, at_door: Array, closed: Array, opened: Array, door_seen: Array) -> Array:
     """Per-ray scores under the door model (:data:`RAY_DOOR_MODELS`).
 
@@ -191,8 +211,8 @@ def combine_door_scores(model: str, at_door: Array, closed: Array, opened: Array
         at_door: bool, the ray's first hit is a door cell.
         closed: f32 score of the first hit; opened: f32 score of the cell beyond the door
             (log p or p^3: the models choose between the two, never mix them).
-        door_seen: f32[] "learn": the share of rays meeting a door that saw one
-            (:func:`door_share`; thresholds at :data:`DOOR_PRIOR_RAYS`).
+        door_seen: f32[] "learn": the share of rays meeting a door whose door is
+            shut (:func:`shut_share`; thresholds at :data:`DOOR_PRIOR_RAYS`).
 
     Returns:
         f32 scores, the shape of ``closed``.

@@ -524,8 +524,9 @@ def log_likelihoods(
     """The sensor model of ``config.mode`` for particles ``poses`` f32[N, 3] (base, map
     frame): :class:`Likelihoods` (log likelihoods before tempering, and diagnostics).
     ``tables`` (:func:`beam_tables` of the same params) are built here when not given;
-    a run builds them once. ``door_seen``: the filter's share of rays meeting a door
-    that saw one (``ray_doors="learn"`` only)."""
+    a run builds them once. ``door_seen``: the filter's estimate of the share of rays
+    meeting a door whose door is shut (``ray_doors="learn"`` only;
+    :func:`~sedar_jax.pf.ray_doors.shut_share`)."""
     if tables is None:
         tables = beam_tables(fields, params, config)
     if config.mode == "rays":

@@ -7,12 +7,13 @@ with range-combined and rays (the demo's settings), and for the plain occupancy 
 
     python bench/floorplans.py [--frames 300] [--seed 0] [--out /tmp/floorplans]
         [--init room|global] [--config FILE|none] [--modes rays ...] [--maps NAME ...]
-        [--doors-open] [--ray-doors closed|open|either|learn] [--ray-door-rate R]
+        [--doors-open [SHARE]] [--ray-doors closed|open|either|learn] [--ray-door-rate R]
         [--range-doors free|labelled|shut]
 
 ``--doors-open`` simulates a building whose doors stand open (rays pass through
-doorways); ``--ray-doors``, ``--ray-door-rate`` and ``--range-doors`` override the
-filter's settings.
+doorways), ``--doors-open 0.5`` one where each door stands open with probability 0.5;
+``--ray-doors``, ``--ray-door-rate`` and ``--range-doors`` override the filter's
+settings.
 """
 
 from __future__ import annotations
@@ -48,7 +49,15 @@ def main() -> None:
         default=str(demo_settings_path()),
         help="settings YAML (default: the demo's); 'none' for the CLI defaults",
     )
-    parser.add_argument("--doors-open", action="store_true", help="simulate open doors")
+    parser.add_argument(
+        "--doors-open",
+        nargs="?",
+        type=float,
+        const=1.0,
+        default=0.0,
+        metavar="SHARE",
+        help="simulate open doors (all, or each with probability SHARE)",
+    )
     parser.add_argument("--ray-doors", choices=RAY_DOOR_MODELS, help="override the ray_doors setting")
     parser.add_argument("--ray-door-rate", type=float, help="override the ray_door_rate setting")
     parser.add_argument("--range-doors", choices=RANGE_DOOR_MODELS, help="override the range_doors setting")
@@ -77,7 +86,8 @@ def main() -> None:
         if args.modes:
             modes = tuple(m for m in args.modes if semantic.classes or m == "amcl")
         seq_dir = Path(args.out) / name
-        seq = simulate_sequence(semantic, seed=args.seed, num_frames=args.frames, doors_open=args.doors_open)
+        doors_open = True if args.doors_open == 1.0 else args.doors_open
+        seq = simulate_sequence(semantic, seed=args.seed, num_frames=args.frames, doors_open=doors_open)
         write_sequence_dir(seq, seq_dir)
         for mode in modes:
             t0 = time.monotonic()

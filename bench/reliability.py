@@ -176,6 +176,7 @@ CONDITIONS: dict[str, dict[str, Any]] = {
     "windows_missing": {"furniture": False, "door_shift_m": 0.0},
     "scale_+3%": {"furniture": False, "door_shift_m": 0.0, "scale_error": 0.03},
     "doors_open": {"furniture": False, "door_shift_m": 0.0, "doors_open": True},
+    "doors_half_open": {"furniture": False, "door_shift_m": 0.0, "doors_open": 0.5},
     "all": {"furniture": True, "door_shift_m": (0.3, 0.6), "scale_error": 0.03},
 }
 

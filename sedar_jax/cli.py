@@ -404,10 +404,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         kwargs["num_frames"] = args.frames
     if args.no_range:
         kwargs["range_mode"] = "none"
-    if args.doors_open:
+    if not 0.0 <= args.doors_open <= 1.0:
+        raise InputError("argument", "--doors-open", f"SHARE must be in [0, 1], got {args.doors_open}")
+    if args.doors_open > 0:
         if args.rgb:
             raise InputError("argument", "--doors-open", "not with --rgb: the renderer draws every door shut")
-        kwargs["doors_open"] = True
+        kwargs["doors_open"] = True if args.doors_open == 1.0 else args.doors_open
     sim = simulate(semantic_map, seed=args.seed, **kwargs)
     seq = sim.sequence
     write_sequence_dir(seq, args.out)
@@ -504,8 +506,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-range", action="store_true", help="RGB-only: every range NaN")
     p.add_argument(
         "--doors-open",
-        action="store_true",
-        help="the world's doors stand open: columns see through doorways (docs/RELIABILITY.md section 5)",
+        nargs="?",
+        type=float,
+        const=1.0,
+        default=0.0,
+        metavar="SHARE",
+        help="the world's doors stand open: columns see through doorways; with SHARE in (0, 1) each "
+        "door opens with that probability (docs/RELIABILITY.md section 5)",
     )
     p.add_argument(
         "--rgb",

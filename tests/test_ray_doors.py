@@ -176,6 +176,38 @@ def test_the_simulator_can_leave_the_doors_open() -> None:
     assert labels[True][0] > labels[False][0] + 2.0
 
 
+def test_the_simulator_can_open_some_doors() -> None:
+    """``doors_open=p``: each door of the corridor scene (4 doors) opens with probability
+    p, drawn after the rest of the world, which is the closed-door world's cell for cell.
+    Every door's camera looks up through the doorway."""
+    doors_cols = [i * 30 + 15 for i in range(4)]
+    x_y = [cell_centre_world(SCENE, CAMERA_ROW, col) for col in doors_cols]
+    xs, ys = np.array([p[0] for p in x_y]), np.array([p[1] for p in x_y])
+    up = np.full(4, math.pi / 2)
+
+    def seen(doors_open: bool | float, seed: int) -> tuple[list[int], np.ndarray]:
+        world = make_world(
+            SCENE, np.random.default_rng(seed), furniture=2, door_shift_m=0.0, doors_open=doors_open
+        )
+        return [int(v) for v in cast_rays(world, xs, ys, up, 20.0)[1]], world.solid
+
+    shut_labels = seen(False, 3)[0]
+    assert shut_labels == [tiny_maps.DOOR] * 4
+    open_counts = []
+    for seed in range(12):
+        labels, solid = seen(0.5, seed)
+        assert set(labels) <= {tiny_maps.DOOR, tiny_maps.WALL, 0}  # beyond a door: wall or furniture
+        open_counts.append(4 - labels.count(tiny_maps.DOOR))
+        _, closed_solid = seen(False, seed)
+        # Only door cells changed: the furniture and walls are the closed world's.
+        changed = closed_solid != solid
+        assert not np.any(changed & ~closed_solid)
+    assert 0 < sum(open_counts) < 4 * 12  # some doors open, some shut
+    assert seen(0.0, 3)[0] == shut_labels and tiny_maps.DOOR not in seen(1.0, 3)[0]
+    with pytest.raises(ValueError, match="doors_open"):
+        make_world(SCENE, np.random.default_rng(0), doors_open=1.5)
+
+
 def test_cli_simulates_open_doors_and_localises_with_either(tmp_path, capsys) -> None:
     """``sedar simulate --doors-open`` writes a sequence whose columns see through the
     doorways (fewer "door" columns than the closed-door world of the same seed), and
@@ -201,6 +233,11 @@ def test_cli_simulates_open_doors_and_localises_with_either(tmp_path, capsys) ->
     capsys.readouterr()
     assert main(["simulate", "--out", str(tmp_path / "x"), "--doors-open", "--rgb"]) == 2
     assert "--doors-open" in capsys.readouterr().err
+    assert main(["simulate", "--out", str(tmp_path / "x"), "--doors-open", "1.5"]) == 2
+    assert "SHARE must be in [0, 1]" in capsys.readouterr().err
+    half = tmp_path / "half"
+    assert main(["simulate", "--out", str(half), "--frames", "40", "--seed", "3", "--doors-open", "0.5"]) == 0
+    assert counts[True] <= int(np.sum(np.load(half / "sequence.npz")["label"] == 2)) <= counts[False]
 
 
 def test_learn_chooses_the_model_from_the_share_of_door_rays_that_see_a_door() -> None:

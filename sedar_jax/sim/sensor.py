@@ -21,7 +21,8 @@ Rays stop at any cell that is occupied or labelled in the world. Doors are surfa
 for the camera (it sees the frame or the leaf and labels the column "door"), as in
 the filter's raycast grid, but the robot drives through them: a ray leaves the door
 cells its camera stands in before it can hit one. With ``doors_open`` the doors are
-neither: rays pass through doorways and see what lies beyond.
+neither: rays pass through doorways and see what lies beyond (all doors, or each door
+with a given probability: a building with some doors open).
 
 **The raycaster** is independent of the filter's (which sphere-traces a distance
 field): an exact grid traversal (Amanatides & Woo, "A fast voxel traversal algorithm
@@ -295,7 +296,7 @@ def make_world(
     door_shift_m: float | tuple[float, float] = (0.1, 0.3),
     scale_error: float = 0.0,
     *,
-    doors_open: bool = False,
+    doors_open: bool | float = False,
     upsample: int = 2,
     door_clearance_m: float = 1.2,
     robot_radius_m: float = 0.2,
@@ -312,7 +313,10 @@ def make_world(
         scale_error: world metres = (1 + scale_error) x map metres.
         doors_open: the doors stand open: rays pass through doorways and the column
             sees (and is labelled with) whatever lies beyond, as a raycaster that stops
-            only at occupied cells would simulate it. Default: doors are surfaces.
+            only at occupied cells would simulate it. Default: doors are surfaces. A
+            float p in (0, 1): each door (a connected run of door cells, where the
+            world has it) stands open with probability p, drawn after everything
+            else, so the rest of the world is the one ``doors_open=False`` builds.
         upsample: fine cells per map cell along each axis (>= 1).
         door_clearance_m: furniture keeps this far from door cells.
         robot_radius_m: furniture never leaves a gap the robot cannot pass.
@@ -324,12 +328,15 @@ def make_world(
         raise ValueError(f"upsample must be >= 1, got {upsample}")
     if not 1.0 + scale_error > 0:
         raise ValueError(f"scale_error must be > -1, got {scale_error}")
+    share_open = float(doors_open)
+    if not 0.0 <= share_open <= 1.0:
+        raise ValueError(f"doors_open must be a bool or a probability in [0, 1], got {doors_open}")
     f = int(upsample)
     door = semantic_map.mask("door")
     hard = (semantic_map.occupancy != FREE) & ~door  # walls, windows, unknown
     # Doors (and any other class drawn on free cells) stop rays but not the robot.
     surface = ~hard & (semantic_map.labels != 0)
-    if doors_open:
+    if share_open == 1.0:
         surface &= ~door
     solid = _upsample(hard | surface, f)
     passable = _upsample(surface, f)
@@ -345,6 +352,8 @@ def make_world(
         boxes = _place_furniture(
             solid, passable, label, semantic_map, f, rng, count, door_clearance_m, robot_radius_m
         )
+    if 0.0 < share_open < 1.0:
+        _open_some_doors(solid, passable, label, semantic_map, rng, share_open)
     return World(
         solid=solid,
         passable=passable,
@@ -355,6 +364,26 @@ def make_world(
         furniture=boxes,
         door_shift_m=shifts,
     )
+
+
+def _open_some_doors(
+    solid: np.ndarray,
+    passable: np.ndarray,
+    label: np.ndarray,
+    semantic_map: SemanticMap,
+    rng: np.random.Generator,
+    share_open: float,
+) -> None:
+    """Open each door of the fine world grid (a connected run of door cells the robot
+    drives through) with probability ``share_open``, in place."""
+    door_id = semantic_map.class_id("door")
+    if door_id is None:
+        return
+    doors, num = ndimage.label(passable & (label == door_id), structure=np.ones((3, 3)))
+    opened = np.flatnonzero(rng.random(num) < share_open) + 1
+    cells = np.isin(doors, opened)
+    solid[cells] = False
+    passable[cells] = False
 
 
 def add_furniture(world: World, boxes: list[tuple[float, float, float, float]]) -> World:

@@ -66,7 +66,7 @@ def simulate(
     furniture: bool | int = True,
     door_shift_m: float | tuple[float, float] = (0.1, 0.3),
     scale_error: float = 0.0,
-    doors_open: bool = False,
+    doors_open: bool | float = False,
     kidnap_at: int | None = None,
     rate_hz: float = FRAME_RATE_HZ,
     sensor_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import yaml
 
-from sedar_jax.cli import localise
+from sedar_jax.cli import add_doors_open_argument, localise
 from sedar_jax.config import RANGE_DOOR_MODELS, RAY_DOOR_MODELS
 from sedar_jax.demo import demo_settings_path
 from sedar_jax.io.maps import load_map
@@ -49,15 +49,7 @@ def main() -> None:
         default=str(demo_settings_path()),
         help="settings YAML (default: the demo's); 'none' for the CLI defaults",
     )
-    parser.add_argument(
-        "--doors-open",
-        nargs="?",
-        type=float,
-        const=1.0,
-        default=0.0,
-        metavar="SHARE",
-        help="simulate open doors (all, or each with probability SHARE)",
-    )
+    add_doors_open_argument(parser)
     parser.add_argument("--ray-doors", choices=RAY_DOOR_MODELS, help="override the ray_doors setting")
     parser.add_argument("--ray-door-rate", type=float, help="override the ray_door_rate setting")
     parser.add_argument("--range-doors", choices=RANGE_DOOR_MODELS, help="override the range_doors setting")

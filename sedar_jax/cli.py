@@ -456,6 +456,22 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return sweep_main(args)
 
 
+def add_doors_open_argument(parser: argparse.ArgumentParser) -> None:
+    """``--doors-open [SHARE]`` of the simulator (also used by bench scripts): 0 (the
+    default) shut, 1 (the flag alone) all open, in between each door with that
+    probability."""
+    parser.add_argument(
+        "--doors-open",
+        nargs="?",
+        type=float,
+        const=1.0,
+        default=0.0,
+        metavar="SHARE",
+        help="the world's doors stand open: columns see through doorways; with SHARE in (0, 1) each "
+        "door opens with that probability (docs/RELIABILITY.md section 5)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sedar", description="SeDAR semantic floorplan localisation (JAX)")
     parser.add_argument("--version", action="version", version=f"sedar-jax {__version__}")
@@ -504,16 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, help="number of frames (default: the whole planned route)")
     p.add_argument("--columns", type=int, default=64, help="scanline columns K")
     p.add_argument("--no-range", action="store_true", help="RGB-only: every range NaN")
-    p.add_argument(
-        "--doors-open",
-        nargs="?",
-        type=float,
-        const=1.0,
-        default=0.0,
-        metavar="SHARE",
-        help="the world's doors stand open: columns see through doorways; with SHARE in (0, 1) each "
-        "door opens with that probability (docs/RELIABILITY.md section 5)",
-    )
+    add_doors_open_argument(p)
     p.add_argument(
         "--rgb",
         action="store_true",

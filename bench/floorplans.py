@@ -113,6 +113,7 @@ def main() -> None:
                         "success_1m": ev["success_1m"],
                         "localised_at_end": summary["localised_at_end"],
                         "door_seen_at_end": summary["door_seen_at_end"],
+                        "doors_not_shut_at_end": summary["doors_not_shut_at_end"],
                     }
                 ),
                 flush=True,

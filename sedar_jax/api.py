@@ -43,7 +43,7 @@ from sedar_jax.pf.filter import (
     init_gaussian,
     init_global,
 )
-from sedar_jax.pf.ray_doors import attach_door_table
+from sedar_jax.pf.ray_doors import attach_door_table, num_doors
 from sedar_jax.pf.ray_lut import LUT_MAX_MB, attach_first_hit_table, table_megabytes
 from sedar_jax.pf.sensors import BeamTables, beam_tables
 from sedar_jax.progress import Progress
@@ -153,7 +153,7 @@ class Localiser:
         self.bearing = np.asarray(bearing, np.float32)
         self._step = jax.jit(build_step(self.config, self.bearing))
         self._init_global = jax.jit(init_global, static_argnums=(2, 3))
-        self._init_gaussian = jax.jit(init_gaussian, static_argnums=(3, 4))
+        self._init_gaussian = jax.jit(init_gaussian, static_argnums=(3, 4, 5))
         self._run = jax.jit(build_run(self.config, self.bearing))
         self._make_tables = jax.jit(functools.partial(beam_tables, config=self.config))
         self._tables: tuple[FilterParams, BeamTables] | None = None
@@ -197,7 +197,12 @@ class Localiser:
         if mean_arr.shape != (3,) or not np.all(np.isfinite(mean_arr)):
             raise InputError("argument", "init pose", f"expected three finite numbers, got {mean!r}")
         return self._init_gaussian(
-            key, jnp.asarray(mean_arr, jnp.float32), jnp.asarray(std, jnp.float32), self.config, num_particles
+            key,
+            jnp.asarray(mean_arr, jnp.float32),
+            jnp.asarray(std, jnp.float32),
+            self.config,
+            num_particles,
+            num_doors(self.fields),
         )
 
     def step(

@@ -219,6 +219,12 @@ def localise(
     }
     atomic_write_text(f"{stem}.config.yaml", yaml.safe_dump(effective, sort_keys=False))
     info = result.info
+    doors_not_shut = None
+    if learns_doors:
+        from sedar_jax.pf.ray_doors import DOOR_SEEN_SHUT, door_shares, shut_share
+
+        shares = shut_share(door_shares(result.final_state.door_counts), loc.fields, loc.params)
+        doors_not_shut = int(np.sum(np.asarray(shares) < DOOR_SEEN_SHUT))
     return {
         "frames": int(seq.num_frames),
         "updates": int(info["updated"].sum()),
@@ -229,6 +235,8 @@ def localise(
         "stamp_gaps": int(stamp_gaps(seq.stamp).sum()),
         "localised_at_end": bool(info["localised"][-1]),
         "door_seen_at_end": float(info["door_seen"][-1]) if learns_doors else None,
+        # doors that ray_doors "learn" no longer takes for shut (it reads beyond them)
+        "doors_not_shut_at_end": doors_not_shut,
         "final_pose": [float(v) for v in result.poses[-1]],
         "result": result,
     }

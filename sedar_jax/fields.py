@@ -113,6 +113,13 @@ def distance_to(mask: np.ndarray, resolution: float) -> np.ndarray:
     return (ndimage.distance_transform_edt(~mask) * resolution).astype(np.float32)
 
 
+def door_components(door: np.ndarray) -> tuple[np.ndarray, int]:
+    """(i32[H, W] door number 1..M of each door cell, 0 elsewhere; M): the doors of a
+    map as the 8-connected runs of door cells of bool[H, W] ``door``."""
+    components, num = ndimage.label(door, structure=np.ones((3, 3), bool))
+    return components.astype(np.int32), int(num)
+
+
 def ray_clearance(stop: np.ndarray) -> np.ndarray:
     """f32[H, W]: smallest distance (cells) from any point of each cell to any stopping
     cell, -1 on stopping cells.

@@ -478,6 +478,7 @@ def build_batched_run(
 
     from sedar_jax.api import ROOM_INIT_STD
     from sedar_jax.pf.filter import FilterState, build_run, init_gaussian, init_global
+    from sedar_jax.pf.ray_doors import num_doors
 
     # One particle tier: a per-lane tier switch under vmap would run every tier on
     # every update (12x slower than one tier at 50k particles, measured). So with KLD
@@ -502,7 +503,7 @@ def build_batched_run(
     def init_one(key: jax.Array, fields: Any, mean: jax.Array) -> Any:
         if init == "global":
             return init_global(key, fields, config, None)
-        return init_gaussian(key, mean, std, config, None)
+        return init_gaussian(key, mean, std, config, None, num_doors(fields))
 
     def batch(seed_keys: jax.Array, fields: Any, frames: Any, params: FilterParams, mean: jax.Array) -> tuple:
         pairs = jax.vmap(jax.random.split)(seed_keys)
@@ -528,6 +529,7 @@ def build_single_run(config: FilterConfig, bearing: np.ndarray, init: str, num_f
 
     from sedar_jax.api import ROOM_INIT_STD
     from sedar_jax.pf.filter import build_run, init_gaussian, init_global
+    from sedar_jax.pf.ray_doors import num_doors
 
     run = build_run(config, np.asarray(bearing, np.float32))
     std = jnp.asarray(ROOM_INIT_STD, jnp.float32)
@@ -537,7 +539,7 @@ def build_single_run(config: FilterConfig, bearing: np.ndarray, init: str, num_f
         if init == "global":
             state = init_global(k_init, fields, config, None)
         else:
-            state = init_gaussian(k_init, mean, std, config, None)
+            state = init_gaussian(k_init, mean, std, config, None, num_doors(fields))
         _, infos = run(jax.random.split(k_run, num_frames), state, frames, fields, params)
         return infos.pose, infos.localised, infos.updated, infos.fallback
 

@@ -18,6 +18,7 @@ from sedar_jax.errors import InputError
 from sedar_jax.fields import build_fields
 from sedar_jax.io.maps import FREE
 from sedar_jax.pf.ray_doors import (
+    DOOR_COUNT_PARTICLES,
     DOOR_PRIOR_SHARE,
     DOOR_SEEN_OPEN,
     DOOR_SEEN_SHUT,
@@ -25,8 +26,10 @@ from sedar_jax.pf.ray_doors import (
     build_door_table,
     combine_door_scores,
     door_share,
+    door_shares,
     initial_door_counts,
     learn_door_counts,
+    num_doors,
     shut_share,
 )
 from sedar_jax.pf.ray_lut import attach_first_hit_table, bin_centres
@@ -275,20 +278,61 @@ def test_shut_share_corrects_for_the_segmenters_door_recall() -> None:
     assert float(shut_share(jnp.float32(0.0), fields, weak)) == 0.0  # clipped, not negative
 
 
-def test_door_counts_follow_the_posterior_weighted_scan() -> None:
-    counts = initial_door_counts()
+def test_door_counts_follow_the_posterior_weighted_scan_per_door() -> None:
+    """Two doors, three particles (the third inactive), two rays each: a ray's code is
+    2 d (+1 when its column says "door"). Door 0 is seen, door 1 met but not seen; a
+    door that no ray meets keeps its counts; the building's share pools every door."""
+    counts = initial_door_counts(3)
     rate = jnp.float32(0.1)
-    log_w = jnp.log(jnp.asarray([0.9, 0.1, 0.0]))  # the third particle is inactive
-    rays = jnp.asarray([4.0, 2.0, 50.0])
-    seen = jnp.asarray([4.0, 0.0, 0.0])
-    new = learn_door_counts(counts, log_w, rays, seen, rate)
-    expected = 0.9 * np.asarray(counts) + [0.9 * 4.0, 0.9 * 4.0 + 0.1 * 2.0]
+    log_w = jnp.log(jnp.asarray([0.9, 0.1, 0.0]))
+    codes = jnp.asarray([[1, 2], [0, -1], [3, 3]], jnp.int32)
+    new = learn_door_counts(counts, log_w, codes, rate)
+    expected = [[0.9, 0.9 + 0.1], [0.0, 0.9], [0.0, 0.0]]
     np.testing.assert_allclose(np.asarray(new), expected, rtol=1e-6)
-    assert float(door_share(new)) > float(door_share(counts))
-    blind = learn_door_counts(counts, log_w, rays, jnp.zeros(3), rate)
-    assert float(door_share(blind)) < float(door_share(counts))
-    unchanged = learn_door_counts(counts, log_w, jnp.asarray([0.0, 0.0, 9.0]), seen, rate)
-    np.testing.assert_array_equal(np.asarray(unchanged), np.asarray(counts))
+    again = learn_door_counts(new, log_w, jnp.asarray([[2, 2], [2, 2], [-1, -1]], jnp.int32), rate)
+    np.testing.assert_allclose(np.asarray(again), [[0.9, 1.0], [0.0, 0.9 * 0.9 + 2.0], [0.0, 0.0]], rtol=1e-6)
+    shares = np.asarray(door_shares(again))
+    building = float(door_share(again))
+    assert shares[0] > building > shares[1]  # door 0 seen, door 1 not: they part ways
+    np.testing.assert_allclose(shares[2], building, rtol=1e-6)  # unseen: the building's
+    np.testing.assert_allclose(float(door_share(initial_door_counts(3))), DOOR_PRIOR_SHARE, rtol=1e-6)
+    # With more particles than DOOR_COUNT_PARTICLES, a strided subset stands for all.
+    many = jnp.full(3 * DOOR_COUNT_PARTICLES, -jnp.log(3.0 * DOOR_COUNT_PARTICLES))
+    subset_codes = jnp.zeros((DOOR_COUNT_PARTICLES, 1), jnp.int32) + 1
+    total = learn_door_counts(initial_door_counts(1), many, subset_codes, jnp.float32(0.0))
+    np.testing.assert_allclose(np.asarray(total), [[1.0, 1.0]], rtol=1e-4)
+
+
+def test_learn_treats_each_door_by_its_own_evidence() -> None:
+    """A ray through a doorway in the corridor scene: with the door's own share low
+    (seen open) it is scored beyond the door; with that share high, at it; another
+    door's share does not matter."""
+    fields = _scene_fields("lut")
+    _, report = build_fields(SCENE)
+    params = jax.device_put(make_params(Settings(), report.class_names, 4.0, None))
+    assert num_doors(fields) == 4
+    x, y = cell_centre_world(SCENE, CAMERA_ROW, DOOR_COL)
+    pose = jnp.asarray([[x, y, math.pi / 2]], jnp.float32)
+    scan = make_scan(jnp.zeros(1), jnp.asarray([tiny_maps.WALL]), jnp.full(1, jnp.nan), np.arange(1))
+    score = {}
+    for name in ("closed", "open", "learn"):
+        config = FilterConfig(mode="rays", capacity=1, min_particles=1, ray_method="lut", ray_doors=name)
+        tables = beam_tables(fields, params, config)
+        if name != "learn":
+            score[name] = float(log_likelihoods(fields, params, pose, scan, config, tables).log_lik[0])
+            continue
+        door = int(
+            np.asarray(fields.ray_doors.door_of)[
+                np.asarray(fields.ray_doors.index)[DOOR_ROW * SCENE.labels.shape[1] + DOOR_COL]
+            ]
+        )
+        for this, other in ((0.05, 0.9), (0.9, 0.05)):
+            shares = jnp.full(4, other).at[door].set(this)
+            score["learn", this] = float(
+                log_likelihoods(fields, params, pose, scan, config, tables, shares).log_lik[0]
+            )
+    assert score["open"] > score["closed"] + 1.0
+    assert score["learn", 0.05] == score["open"] and score["learn", 0.9] == score["closed"]
 
 
 def test_learn_tells_open_doors_from_shut_ones_and_tracks_in_both() -> None:
@@ -316,3 +360,36 @@ def test_learn_tells_open_doors_from_shut_ones_and_tracks_in_both() -> None:
     assert np.all(shares[False, "closed"] == np.float32(DOOR_PRIOR_SHARE))  # not learnt
     assert errors[True, "learn"] < 0.5 < errors[True, "closed"], errors
     assert errors[False, "learn"] < 0.5, errors
+
+
+def test_learn_tells_the_open_doors_of_a_building_from_its_shut_ones() -> None:
+    """A small building with each door open with probability 0.5: at the end of a
+    room-level run, the doors the filter saw open have lower shares than those it saw
+    shut, and the run tracks."""
+    from sedar_jax.api import Localiser
+    from sedar_jax.pf.ray_doors import door_shares
+    from sedar_jax.sim.office import generate_small_building
+    from sedar_jax.sim.simulate import simulate
+
+    building = generate_small_building(0)
+    sim = simulate(building, seed=0, num_frames=300, furniture=False, door_shift_m=0.0, doors_open=0.5)
+    settings = Settings(alpha1=0.05, alpha2=0.05, alpha3=0.05, alpha4=0.05, ray_doors="learn")
+    loc = Localiser.for_sequence(sim.sequence, "rays", settings, fixed_particles=True)
+    result = loc.run_sequence(jax.random.key(0), sim.sequence, init="room")
+    error = np.hypot(*(result.poses[:, :2] - sim.sequence.groundtruth[:, :2]).T)
+    assert float(error[150:].mean()) < 0.5
+    doors = loc.fields.ray_doors
+    index, door_of = np.asarray(doors.index), np.asarray(doors.door_of)
+    width, f = building.labels.shape[1], sim.world.upsample
+    rows, cols = np.nonzero(index.reshape(building.labels.shape) >= 0)
+    is_open = np.zeros(num_doors(loc.fields), bool)
+    for r, c in zip(rows, cols, strict=True):
+        is_open[door_of[index[r * width + c]]] |= not sim.world.solid[
+            r * f : (r + 1) * f, c * f : (c + 1) * f
+        ].any()
+    counts = np.asarray(result.final_state.door_counts)
+    shares = np.asarray(door_shares(result.final_state.door_counts))
+    seen = counts[:, 1] > 2.0  # doors the filter's rays met often enough to judge
+    assert np.any(seen & is_open) and np.any(seen & ~is_open)
+    assert shares[seen & is_open].max() < shares[seen & ~is_open].min()
+    assert np.any(shares[seen & is_open] < DOOR_SEEN_SHUT)

@@ -325,7 +325,7 @@ def test_rays_have_no_length_limit_unless_one_is_set() -> None:
     scores = {}
     for cap in (Settings().ray_max_range, 10.0):
         params = make_params(Settings(ray_max_range=cap), report.class_names, 4.5)
-        log_lik, unfinished, _, _ = engine_log_likelihoods(fields, jax.device_put(params), pose, scan, config)
+        log_lik, unfinished, _ = engine_log_likelihoods(fields, jax.device_put(params), pose, scan, config)
         assert int(unfinished) == 0
         scores[cap] = float(log_lik[0])
     assert Settings().ray_max_range <= 0

@@ -34,7 +34,14 @@ from sedar_jax.pf import kld
 from sedar_jax.pf.estimate import best_cluster
 from sedar_jax.pf.geometry import cell_centre_to_world, compose, wrap_angle
 from sedar_jax.pf.motion import MOTION_MODELS, log_ghost_prior_at, log_ghost_prior_path, motion_noise
-from sedar_jax.pf.ray_doors import door_share, initial_door_counts, learn_door_counts, shut_share
+from sedar_jax.pf.ray_doors import (
+    door_share,
+    door_shares,
+    initial_door_counts,
+    learn_door_counts,
+    num_doors,
+    shut_share,
+)
 from sedar_jax.pf.resample import RESAMPLERS, adaptive_exponent, effective_sample_size, normalise_log_weights
 from sedar_jax.pf.sensors import BeamTables, Scan, beam_indices, beam_tables, count_terms, log_likelihoods
 
@@ -53,8 +60,8 @@ class FilterState(NamedTuple):
         estimate: f32[3] best-cluster pose at the last update.
         covariance: f32[3, 3] its covariance.
         cluster_weight: f32[] its weight share.
-        door_counts: f32[2] ``ray_doors="learn"``: rays that met a door in the map and
-            saw one, and rays that met one, slowly forgotten
+        door_counts: f32[M, 2] ``ray_doors="learn"``: per door of the map, rays that met
+            it and saw a door, and rays that met it, slowly forgotten
             (:func:`~sedar_jax.pf.ray_doors.learn_door_counts`); unused otherwise.
     """
 
@@ -165,7 +172,7 @@ def _active_mask(capacity: int, num_active: Array) -> Array:
     return jnp.arange(capacity) < num_active
 
 
-def _new_state(pose: Array, num_active: Array, config: FilterConfig) -> FilterState:
+def _new_state(pose: Array, num_active: Array, config: FilterConfig, doors: int = 1) -> FilterState:
     active = _active_mask(config.capacity, num_active)
     log_w, _ = normalise_log_weights(jnp.zeros(config.capacity), active)
     est = best_cluster(pose, log_w, config.cluster_radius)
@@ -182,7 +189,7 @@ def _new_state(pose: Array, num_active: Array, config: FilterConfig) -> FilterSt
         estimate=est.pose,
         covariance=est.covariance,
         cluster_weight=est.weight,
-        door_counts=initial_door_counts(),
+        door_counts=initial_door_counts(doors),
     )
 
 
@@ -206,19 +213,26 @@ def init_global(
     """Particles uniform over the building's free space (``num_particles`` of them active,
     default the whole capacity)."""
     num = config.capacity if num_particles is None else num_particles
-    return _new_state(sample_free_poses(key, fields, config.capacity), jnp.int32(num), config)
+    pose = sample_free_poses(key, fields, config.capacity)
+    return _new_state(pose, jnp.int32(num), config, num_doors(fields))
 
 
 def init_gaussian(
-    key: Array, mean: Array, std: Array, config: FilterConfig, num_particles: int | None = None
+    key: Array,
+    mean: Array,
+    std: Array,
+    config: FilterConfig,
+    num_particles: int | None = None,
+    doors: int = 1,
 ) -> FilterState:
     """Particles ~ N(mean, diag(std^2)) (theta wrapped); the paper's room-level start
-    uses std (2 m, 2 m, 2 rad)."""
+    uses std (2 m, 2 m, 2 rad). ``doors``: the map's number of doors for
+    ``ray_doors="learn"`` (:func:`~sedar_jax.pf.ray_doors.num_doors`)."""
     num = config.capacity if num_particles is None else num_particles
     noise = jax.random.normal(key, (config.capacity, 3)) * jnp.asarray(std, jnp.float32)[None, :]
     pose = jnp.asarray(mean, jnp.float32)[None, :] + noise
     pose = pose.at[:, 2].set(wrap_angle(pose[:, 2]))
-    return _new_state(pose, jnp.int32(num), config)
+    return _new_state(pose, jnp.int32(num), config, doors)
 
 
 def _gated(acc: Array, params: FilterParams) -> Array:
@@ -303,8 +317,14 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         state = state._replace(pose=state.pose[:size], log_weight=state.log_weight[:size])
         active = _active_mask(size, state.num_active)
         moved, log_prior = motion_and_prior(k_motion, state, acc, fields, params)
+        learns_doors = config.mode == "rays" and config.ray_doors == "learn"
+        if learns_doors and state.door_counts.shape[0] != num_doors(fields):
+            raise ValueError(
+                f"the state counts {state.door_counts.shape[0]} doors, the map has {num_doors(fields)}: "
+                "init_gaussian(..., doors=num_doors(fields))"
+            )
         # learn's thresholds apply to the share of door rays whose door is shut.
-        door_shut = shut_share(door_share(state.door_counts), fields, params)
+        door_shut = shut_share(door_shares(state.door_counts), fields, params)
         sensed = log_likelihoods(fields, params, moved, scan, config, tables, door_shut)
         log_lik, rays_unfinished = sensed.log_lik, sensed.rays_unfinished
         # Tempering: 60 columns of one camera are far from independent, and their plain
@@ -340,10 +360,8 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         inject_prob = jnp.where(both_finite, jnp.clip(1.0 - ratio, 0.0, params.max_inject), 0.0)
 
         door_counts = state.door_counts
-        if config.mode == "rays" and config.ray_doors == "learn":
-            door_counts = learn_door_counts(
-                door_counts, log_w, sensed.door_rays, sensed.door_rays_seen, params.door_rate
-            )
+        if learns_doors:
+            door_counts = learn_door_counts(door_counts, log_w, sensed.door_codes, params.door_rate)
 
         est = best_cluster(moved, log_w, config.cluster_radius)
         ess = effective_sample_size(log_w)

@@ -17,14 +17,16 @@ with open doors (``bench/reliability.py map-errors --conditions doors_open``) ma
 * ``"either"``: each ray takes the better of the two explanations, the door closed or
   open (a per-ray latent door state, maximised rather than summed so that a ray that
   meets no door keeps its score and one that meets a door is never penalised for it);
-* ``"learn"``: "closed", "open" or "either", chosen online from the scans: the filter
-  counts the rays that meet a door in the map and how many of them the scan labels
-  "door" (posterior-weighted, slowly forgotten: :func:`learn_door_counts`). A high
-  share means shut doors, a share near the mislabel rate open ones, "either" is the
-  undecided band between (thresholds at :data:`DOOR_PRIOR_RAYS`). It starts as
-  "closed". The doors of a building are rarely all in one state; this treats them as
-  one, which is what a sequence made by a raycaster that stops (or does not stop) at
-  door cells shows.
+* ``"learn"``: "closed", "open" or "either", chosen online from the scans and door by
+  door: the filter counts, per door of the map (a connected run of door cells), the
+  rays that meet it and how many of them the scan labels "door" (posterior-weighted,
+  slowly forgotten: :func:`learn_door_counts`). A high share means a shut door, a
+  share near the mislabel rate an open one, "either" is the undecided band between
+  (thresholds at :data:`DOOR_PRIOR_RAYS`). A door's share leans on the building's (all
+  doors' counts plus a prior of shut doors, :func:`door_shares`), so a door seen by
+  few rays follows the building: all doors shut or all open, as a sequence made by a
+  raycaster that stops (or does not stop) at door cells shows, is learnt from every
+  door at once, and a building with some doors open is learnt door by door.
 
 The continuation beyond a door is read from a small table (:func:`build_door_table`):
 for every door cell and heading bin, the first non-door stopping cell along the ray
@@ -49,7 +51,7 @@ import numpy as np
 from jax import Array
 
 from sedar_jax.config import RAY_DOOR_MODELS, FilterParams
-from sedar_jax.fields import MapFields, ray_clearance
+from sedar_jax.fields import MapFields, door_components, ray_clearance
 from sedar_jax.pf.ray_lut import BUILD_STAGES, bin_centres
 from sedar_jax.pf.raycast import cast_rays, heading_bins
 
@@ -66,8 +68,16 @@ DOOR_PRIOR_RAYS = 4.0
 DOOR_PRIOR_SHARE = 0.3
 DOOR_SEEN_OPEN = 0.1
 DOOR_SEEN_SHUT = 0.2
-#: "learn" counts door rays on about this many particles (a strided subset).
-DOOR_COUNT_PARTICLES = 4096
+#: A door's own share is pulled towards the building's as if by this many more rays.
+#: 1 on the 12 real floorplans with half of the doors open: 8/12 within 1 m at the end
+#: (one state for the building: 5/12), with every door shut 11/12 as before; 0.25 gave
+#: 9/12 and 10/12 (docs/RELIABILITY.md section 5).
+DOOR_POOL_RAYS = 1.0
+#: "learn" counts door rays on this many to twice as many particles (a strided subset:
+#: after systematic resampling a stratified sample of the posterior). Counting costs a
+#: scatter per ray, about 1 ms per 60k rays on 2 cores: on 4096 particles it doubled a
+#: 1k-particle step and added 6 ms to a 10k one.
+DOOR_COUNT_PARTICLES = 256
 
 
 class DoorTable(NamedTuple):
@@ -81,11 +91,17 @@ class DoorTable(NamedTuple):
             leaves the map first (and everywhere when the map has no door: D = 1).
         reach: f32[D, B] cells from the door cell's centre to where that ray enters
             the cell.
+        door_of: i32[D] which door (a connected run of door cells, 0..M-1) each door
+            cell belongs to.
+        door_cells: i32[M] cells per door; its length M is the number of doors (1,
+            with no cell, for a map without doors).
     """
 
     index: Array
     beyond: Array
     reach: Array
+    door_of: Array
+    door_cells: Array
 
 
 def door_stop_masks(fields: MapFields) -> tuple[np.ndarray, np.ndarray]:
@@ -104,7 +120,14 @@ def build_door_table(fields: MapFields, num_bins: int = 128) -> tuple[DoorTable,
     index = np.full(height * width, -1, np.int32)
     index[rows * width + cols] = np.arange(len(rows), dtype=np.int32)
     if len(rows) == 0:
-        return DoorTable(index, np.full((1, num_bins), -1, np.int32), np.zeros((1, num_bins), np.float32)), 0
+        none = np.zeros(1, np.int32)
+        empty = DoorTable(
+            index, np.full((1, num_bins), -1, np.int32), np.zeros((1, num_bins), np.float32), none, none
+        )
+        return empty, 0
+    components, num_doors = door_components(door)
+    door_of = (components[rows, cols] - 1).astype(np.int32)
+    door_cells = np.bincount(door_of, minlength=num_doors).astype(np.int32)
     through = fields._replace(ray_dist=jnp.asarray(ray_clearance(stop)))
     angles = bin_centres(num_bins)
     b = np.tile(np.arange(num_bins), len(rows))
@@ -118,7 +141,8 @@ def build_door_table(fields: MapFields, num_bins: int = 128) -> tuple[DoorTable,
     beyond = np.where(np.asarray(hits.hit), np.asarray(hits.flat_index), -1).astype(np.int32)
     reach = np.asarray(hits.distance, np.float32)
     shape = (len(rows), num_bins)
-    return DoorTable(index, beyond.reshape(shape), reach.reshape(shape)), int(hits.num_unfinished)
+    table = DoorTable(index, beyond.reshape(shape), reach.reshape(shape), door_of, door_cells)
+    return table, int(hits.num_unfinished)
 
 
 _CACHE: dict[tuple[str, int], DoorTable] = {}
@@ -172,15 +196,38 @@ def beyond_doors(
     return jnp.maximum(beyond, 0), (beyond >= 0) & (distance + reach <= max_cells)
 
 
-def initial_door_counts() -> Array:
-    """f32[2] the "learn" model's starting evidence: (rays that saw a door, rays that
-    met one), see :data:`DOOR_PRIOR_RAYS`."""
-    return jnp.asarray([DOOR_PRIOR_SHARE * DOOR_PRIOR_RAYS, DOOR_PRIOR_RAYS], jnp.float32)
+def door_count_stride(num_particles: int) -> int:
+    """The "learn" model counts door rays on every this-many-th particle (all of them
+    up to twice :data:`DOOR_COUNT_PARTICLES`); each stands for ``stride`` particles."""
+    return max(1, num_particles // DOOR_COUNT_PARTICLES)
+
+
+def num_doors(fields: MapFields) -> int:
+    """M, the number of doors of ``fields.ray_doors`` (1 without a door table)."""
+    return 1 if fields.ray_doors is None else int(fields.ray_doors.door_cells.shape[0])
+
+
+def initial_door_counts(num: int) -> Array:
+    """f32[M, 2] the "learn" model's starting evidence for M doors: none yet (rays that
+    saw the door, rays that met it); the building's prior is :func:`door_share`'s."""
+    return jnp.zeros((num, 2), jnp.float32)
 
 
 def door_share(counts: Array) -> Array:
-    """f32[] the share of rays meeting a door that saw one, from f32[2] counts."""
-    return counts[0] / jnp.maximum(counts[1], 1e-6)
+    """f32[] the building's share of rays meeting a door that saw one: every door's
+    f32[M, 2] counts plus the prior (:data:`DOOR_PRIOR_RAYS` rays at
+    :data:`DOOR_PRIOR_SHARE`)."""
+    seen = jnp.sum(counts[:, 0]) + DOOR_PRIOR_SHARE * DOOR_PRIOR_RAYS
+    return seen / (jnp.sum(counts[:, 1]) + DOOR_PRIOR_RAYS)
+
+
+def door_shares(counts: Array) -> Array:
+    """f32[M] each door's share of rays meeting it that saw it, its own counts pulled
+    towards the building's share (:func:`door_share`) as if by
+    :data:`DOOR_PRIOR_RAYS` more rays: a door seen by a handful of rays follows the
+    building, one seen often goes its own way (some doors stand open, others not)."""
+    building = door_share(counts)
+    return (counts[:, 0] + DOOR_POOL_RAYS * building) / (counts[:, 1] + DOOR_POOL_RAYS)
 
 
 def shut_share(share: Array, fields: MapFields, params: FilterParams) -> Array:
@@ -211,8 +258,9 @@ def combine_door_scores(model: str, at_door: Array, closed: Array, opened: Array
         at_door: bool, the ray's first hit is a door cell.
         closed: f32 score of the first hit; opened: f32 score of the cell beyond the door
             (log p or p^3: the models choose between the two, never mix them).
-        door_seen: f32[] "learn": the share of rays meeting a door whose door is
-            shut (:func:`shut_share`; thresholds at :data:`DOOR_PRIOR_RAYS`).
+        door_seen: f32, broadcast against ``closed``: "learn": per ray, the share of
+            rays meeting its door whose door is shut (:func:`door_shares`,
+            :func:`shut_share`; thresholds at :data:`DOOR_PRIOR_RAYS`).
 
     Returns:
         f32 scores, the shape of ``closed``.
@@ -230,27 +278,50 @@ def combine_door_scores(model: str, at_door: Array, closed: Array, opened: Array
     raise ValueError(f"unknown ray_doors {model!r}; valid: {', '.join(RAY_DOOR_MODELS)}")
 
 
-def learn_door_counts(
-    counts: Array, log_weight: Array, door_rays: Array, door_rays_seen: Array, rate: Array
-) -> Array:
-    """One update of the "learn" model's evidence: f32[2] (rays that saw a door, rays
-    that met one), forgotten at ``rate`` per update that brings new evidence.
+def learn_door_counts(counts: Array, log_weight: Array, door_codes: Array, rate: Array) -> Array:
+    """One update of the "learn" model's evidence, f32[M, 2] per door (rays that saw the
+    door, rays that met it); a door's counts are forgotten at ``rate`` per update that
+    brings it new evidence, the others keep theirs.
 
-    The scan's counts are weighted by the posterior: sum_i w_i seen_i and sum_i w_i met_i
-    over particles i. Behind a shut door a camera sees the door; through an open one it
-    sees what lies beyond, and the share falls to the rate of mislabelled columns. An
-    update whose particles' rays meet no door leaves the counts as they are.
+    The scan's counts are weighted by the posterior: sum_i w_i seen_i,d and
+    sum_i w_i met_i,d over particles i, on the strided subset the sensor model counted
+    (:func:`door_count_stride`; each of its particles stands for ``stride``). Behind a
+    shut door a camera sees the door; through an open one it sees what lies beyond,
+    and the share falls to the rate of mislabelled columns.
 
     Args:
-        counts: f32[2] the current evidence.
+        counts: f32[M, 2] the current evidence.
         log_weight: f32[N] normalised log weights after the scan (-inf: inactive).
-        door_rays: f32[N] per particle, how many of its labelled rays met a door.
-        door_rays_seen: f32[N] how many of those the scan labels "door".
+        door_codes: i32[n, K] for the n = ceil(N / stride) counted particles' labelled
+            rays: 2 d + 1 for a ray that met door d and whose column says "door",
+            2 d for one that met door d and says something else, -1 for the others
+            (:func:`door_codes`).
         rate: f32[] in [0, 1].
 
     Returns:
-        f32[2] the new evidence.
+        f32[M, 2] the new evidence.
     """
-    weight = jnp.where(jnp.isfinite(log_weight), jnp.exp(log_weight), 0.0)
-    scan = jnp.stack([jnp.sum(weight * door_rays_seen), jnp.sum(weight * door_rays)])
-    return jnp.where(scan[1] > 1e-6, (1.0 - rate) * counts + scan, counts)
+    stride = door_count_stride(log_weight.shape[0])
+    weight = jnp.where(jnp.isfinite(log_weight), jnp.exp(log_weight), 0.0)[::stride] * stride
+    met = door_codes >= 0
+    door = jnp.where(met, door_codes // 2, 0).reshape(-1)
+    ray_weight = jnp.where(met, weight[:, None], 0.0)
+    saw = jnp.where(door_codes % 2 == 1, ray_weight, 0.0)
+    num = counts.shape[0]
+    scan = jnp.stack(
+        [
+            jax.ops.segment_sum(saw.reshape(-1), door, num_segments=num),
+            jax.ops.segment_sum(ray_weight.reshape(-1), door, num_segments=num),
+        ],
+        axis=1,
+    )
+    return jnp.where(scan[:, 1:] > 1e-6, (1.0 - rate) * counts + scan, counts)
+
+
+def door_codes(doors: DoorTable, flat: Array, hit: Array, seen_door: Array, labelled: Array) -> Array:
+    """i32[n, K] the code of each ray for :func:`learn_door_counts` from first hits
+    ``flat`` i32[n, K] and ``hit``, whether each column says "door" (``seen_door``
+    bool[K]) and carries a label term (``labelled`` bool[K])."""
+    at_door, row = door_rows(doors, flat, hit)
+    code = doors.door_of[row] * 2 + seen_door[None, :].astype(jnp.int32)
+    return jnp.where(at_door & labelled[None, :], code, -1)

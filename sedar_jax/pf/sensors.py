@@ -43,13 +43,15 @@ from sedar_jax.fields import MapFields
 from sedar_jax.pf.fusion import computed_apart, in_particle_chunks
 from sedar_jax.pf.geometry import padded_cell_index, sincos, world_to_map_frame
 from sedar_jax.pf.ray_doors import (
-    DOOR_COUNT_PARTICLES,
     DOOR_PRIOR_SHARE,
     DOOR_SEEN_SHUT,
     DoorTable,
     beyond_doors,
     combine_door_scores,
+    door_codes,
+    door_count_stride,
     door_rows,
+    num_doors,
 )
 
 RANGE_MODES = ("amcl", "range-label", "range-combined")
@@ -77,17 +79,15 @@ class Likelihoods(NamedTuple):
         log_lik: f32[N] log likelihoods of the scan (before tempering).
         rays_unfinished: i32[] rays that ran out of steps and scored as misses (always
             0 in range modes and with the first-hit table).
-        door_rays: f32[N] ``ray_doors="learn"``: per particle, how many of its labelled
-            rays met a door in the map; else 0. With the first-hit table and more than
-            ``DOOR_COUNT_PARTICLES`` particles only a strided subset is counted, each
-            count multiplied by the stride (the others are 0).
-        door_rays_seen: f32[N] how many of those the scan labels "door"; else 0.
+        door_codes: i32[n, K] ``ray_doors="learn"``: for every
+            :func:`~sedar_jax.pf.ray_doors.door_count_stride`-th particle, which door
+            each labelled ray met and whether its column says "door"
+            (:func:`~sedar_jax.pf.ray_doors.door_codes`); else i32[1, K] of -1.
     """
 
     log_lik: Array
     rays_unfinished: Array
-    door_rays: Array
-    door_rays_seen: Array
+    door_codes: Array
 
 
 def beam_indices(num_columns: int, max_beams: int) -> np.ndarray:
@@ -326,7 +326,8 @@ def rays_log_likelihoods(
     door_seen: Array,
 ) -> Likelihoods:
     """``rays`` mode for a batch of particles ``poses`` f32[N, 3] (see
-    :class:`Likelihoods`; ``door_seen`` f32[] is used by ``ray_doors="learn"``).
+    :class:`Likelihoods`; ``door_seen`` f32[M], per door, is used by
+    ``ray_doors="learn"``).
 
     The ray set-up is per particle; the march runs over all N * K rays at once so that
     it can compact unfinished rays between stages. A hit scores the observed label's
@@ -342,7 +343,11 @@ def rays_log_likelihoods(
     model = config.ray_doors
     learn = model == "learn"
     num = poses.shape[0]
-    door_rays = door_rays_seen = jnp.zeros(num, jnp.float32)
+    no_codes = jnp.full((1, scan.label.shape[0]), -1, jnp.int32)
+    stride = door_count_stride(num)
+    counted = slice(0, None, stride)
+    # Reading beyond doors costs; while every door counts as shut, the fused closed pass.
+    any_not_shut = jnp.min(door_seen) < DOOR_SEEN_SHUT
 
     def score(doors: str, flat: Array, hit: Array, distance: Array, angle: Array) -> Array:
         return _ray_log_likelihoods(
@@ -373,37 +378,28 @@ def rays_log_likelihoods(
             log_lik = closed_doors(*frames)
         else:
             beyond = functools.partial(in_particle_chunks, through_doors, frames, scan.label.shape[0])
-            log_lik = (
-                jax.lax.cond(door_seen < DOOR_SEEN_SHUT, beyond, lambda: closed_doors(*frames))
-                if learn
-                else beyond()
-            )
+            log_lik = jax.lax.cond(any_not_shut, beyond, lambda: closed_doors(*frames)) if learn else beyond()
+        codes = no_codes
         if learn:
             # The counts are posterior-weighted sums: a strided subset of the particles
             # (a stratified sample after systematic resampling), each standing for
             # ``stride`` of them, estimates them for a fraction of the cost.
-            stride = max(1, num // DOOR_COUNT_PARTICLES)
-            some = slice(0, None, stride)
-            flat, hit, _ = lookup(u0p[some], v0p[some], heading[some])
-            counted = _count_door_rays(fields, slot, has_label, flat, hit)
-            door_rays, door_rays_seen = (
-                jnp.zeros(num, jnp.float32).at[some].set(stride * n) for n in counted
-            )
-        return Likelihoods(log_lik, jnp.int32(0), door_rays, door_rays_seen)
+            flat, hit, _ = lookup(u0p[counted], v0p[counted], heading[counted])
+            codes = _door_codes(fields, scan, slot, has_label, flat, hit)
+        return Likelihoods(log_lik, jnp.int32(0), codes)
 
     angle = heading[:, None] + bearing[None, :]  # f32[n, K] map-frame ray headings
     flat, hit, distance, unfinished = _march_particle_rays(
         fields, u0p, v0p, c, s, angle, scan, config, max_cells
     )
     hits = (flat, hit, distance, angle)
+    codes = no_codes
     if learn:
-        log_lik = jax.lax.cond(
-            door_seen < DOOR_SEEN_SHUT, lambda: score(model, *hits), lambda: score("closed", *hits)
-        )
-        door_rays, door_rays_seen = _count_door_rays(fields, slot, has_label, flat, hit)
+        log_lik = jax.lax.cond(any_not_shut, lambda: score(model, *hits), lambda: score("closed", *hits))
+        codes = _door_codes(fields, scan, slot, has_label, flat[counted], hit[counted])
     else:
         log_lik = score(model, *hits)
-    return Likelihoods(log_lik, unfinished, door_rays, door_rays_seen)
+    return Likelihoods(log_lik, unfinished, codes)
 
 
 def _ray_log_likelihoods(
@@ -429,6 +425,8 @@ def _ray_log_likelihoods(
         at_door, row = door_rows(doors, flat, hit)
         beyond, beyond_hit = beyond_doors(doors, row, angle, distance, max_cells)
         opened = _gather_scores(tables, slot[None, :], beyond, beyond_hit)
+        if model == "learn":
+            door_seen = door_seen[doors.door_of[row]]  # the share of each ray's door
         score = combine_door_scores(model, at_door, score, opened, door_seen)
     return aggregate_scores(score, has_label[None, :], config.beam_aggregation)
 
@@ -480,19 +478,12 @@ def _march_particle_rays(
     )
 
 
-def _count_door_rays(
-    fields: MapFields, slot: Array, has_label: Array, flat: Array, hit: Array
-) -> tuple[Array, Array]:
-    """Per particle (f32[n] each, from first hits ``flat`` i32[n, K] and ``hit``): its
-    labelled rays whose first hit is a door, and how many of those the scan labels
-    "door". Both counts are packed in one integer sum: XLA CPU ran two sums over the
-    same gathered rays as two passes, each redoing the gather (13.5 ms against 2.7 ms
-    for one sum on 3.2M rays, measured in isolation)."""
-    at_door, _ = door_rows(_door_table(fields, None), flat, hit)
-    base = flat.shape[-1] + 1
-    weight = jnp.where(has_label, 1 + base * (slot == fields.door_slot).astype(jnp.int32), 0)
-    packed = jnp.sum(jnp.where(at_door, weight[None, :], 0), axis=-1)
-    return (packed % base).astype(jnp.float32), (packed // base).astype(jnp.float32)
+def _door_codes(
+    fields: MapFields, scan: Scan, slot: Array, has_label: Array, flat: Array, hit: Array
+) -> Array:
+    """:func:`~sedar_jax.pf.ray_doors.door_codes` of first hits ``flat`` i32[n, K]."""
+    seen_door = (slot == fields.door_slot) & (scan.label > 0)
+    return door_codes(_door_table(fields, None), flat, hit, seen_door, has_label)
 
 
 def _door_table(fields: MapFields, config: FilterConfig | None) -> DoorTable:
@@ -524,19 +515,20 @@ def log_likelihoods(
     """The sensor model of ``config.mode`` for particles ``poses`` f32[N, 3] (base, map
     frame): :class:`Likelihoods` (log likelihoods before tempering, and diagnostics).
     ``tables`` (:func:`beam_tables` of the same params) are built here when not given;
-    a run builds them once. ``door_seen``: the filter's estimate of the share of rays
-    meeting a door whose door is shut (``ray_doors="learn"`` only;
-    :func:`~sedar_jax.pf.ray_doors.shut_share`)."""
+    a run builds them once. ``door_seen``: the filter's estimate, f32[M] per door or
+    one f32[] for all, of the share of rays meeting a door whose door is shut
+    (``ray_doors="learn"`` only; :func:`~sedar_jax.pf.ray_doors.shut_share`)."""
     if tables is None:
         tables = beam_tables(fields, params, config)
     if config.mode == "rays":
         door_seen = jnp.asarray(door_seen, jnp.float32)
+        if door_seen.ndim == 0:  # one share for every door
+            door_seen = jnp.full(num_doors(fields), door_seen)
         return rays_log_likelihoods(fields, params, poses, scan, config, tables, door_seen)
     if config.mode not in RANGE_MODES:
         raise ValueError(f"unknown sensor mode {config.mode!r}; valid modes: {', '.join(RANGE_MODES)}, rays")
-    none = jnp.zeros(poses.shape[0], jnp.float32)
     log_lik = range_log_likelihoods(fields, params, poses, scan, config, tables)
-    return Likelihoods(log_lik, jnp.int32(0), none, none)
+    return Likelihoods(log_lik, jnp.int32(0), jnp.full((1, scan.label.shape[0]), -1, jnp.int32))
 
 
 def count_terms(fields: MapFields, params: FilterParams, scan: Scan, mode: str) -> Array:

@@ -393,3 +393,23 @@ def test_learn_tells_the_open_doors_of_a_building_from_its_shut_ones() -> None:
     assert np.any(seen & is_open) and np.any(seen & ~is_open)
     assert shares[seen & is_open].max() < shares[seen & ~is_open].min()
     assert np.any(shares[seen & is_open] < DOOR_SEEN_SHUT)
+
+
+def test_a_state_for_another_number_of_doors_is_refused() -> None:
+    """``learn`` needs a state with one count pair per door of the map: a state built
+    without them (``init_gaussian``'s default of one) is an error, not a silent
+    mix-up of doors."""
+    from sedar_jax.api import Localiser
+    from sedar_jax.pf.filter import init_gaussian
+    from sedar_jax.sim.simulate import simulate_sequence
+
+    seq = simulate_sequence(SCENE, 0, 3, furniture=False, door_shift_m=0.0)
+    loc = Localiser.for_sequence(seq, "rays", Settings(ray_doors="learn", max_particles=50, min_particles=50))
+    good = loc.init_pose(jax.random.key(0), seq.groundtruth[0])
+    assert good.door_counts.shape == (num_doors(loc.fields), 2) == (4, 2)
+    loc.step(jax.random.key(1), good, np.zeros(3), seq.label[0], seq.range[0], force_update=True)
+    bad = init_gaussian(
+        jax.random.key(0), jnp.asarray(seq.groundtruth[0], jnp.float32), jnp.ones(3), loc.config
+    )
+    with pytest.raises(ValueError, match="doors"):
+        loc.step(jax.random.key(1), bad, np.zeros(3), seq.label[0], seq.range[0], force_update=True)

@@ -69,9 +69,9 @@ DOOR_PRIOR_SHARE = 0.3
 DOOR_SEEN_OPEN = 0.1
 DOOR_SEEN_SHUT = 0.2
 #: A door's own share is pulled towards the building's as if by this many more rays.
-#: 1 on the 12 real floorplans with half of the doors open: 8/12 within 1 m at the end
-#: (one state for the building: 5/12), with every door shut 11/12 as before; 0.25 gave
-#: 9/12 and 10/12 (docs/RELIABILITY.md section 5).
+#: With 1, on the 12 real floorplans with half of the doors open, 10/12 runs ended
+#: within 1 m (one state for the building: 5/12), with every door shut 11/12 as before
+#: (docs/RELIABILITY.md section 5, which also has the other strengths tried).
 DOOR_POOL_RAYS = 1.0
 #: "learn" counts door rays on this many to twice as many particles (a strided subset:
 #: after systematic resampling a stratified sample of the posterior). Counting costs a
@@ -224,14 +224,15 @@ def door_share(counts: Array) -> Array:
 def door_shares(counts: Array) -> Array:
     """f32[M] each door's share of rays meeting it that saw it, its own counts pulled
     towards the building's share (:func:`door_share`) as if by
-    :data:`DOOR_PRIOR_RAYS` more rays: a door seen by a handful of rays follows the
+    :data:`DOOR_POOL_RAYS` more rays: a door seen by a handful of rays follows the
     building, one seen often goes its own way (some doors stand open, others not)."""
     building = door_share(counts)
     return (counts[:, 0] + DOOR_POOL_RAYS * building) / (counts[:, 1] + DOOR_POOL_RAYS)
 
 
 def shut_share(share: Array, fields: MapFields, params: FilterParams) -> Array:
-    """f32[] the share of door rays whose door is shut, from the share that saw a door.
+    """The share of door rays whose door is shut, from the share that saw a door (f32,
+    any shape: one per door, say).
 
     A segmenter names a shut door "door" at its recall r = C[door, door] and what lies
     beyond an open one "door" at its false-alarm rate f (C[door, t] over the other true

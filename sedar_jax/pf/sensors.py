@@ -343,7 +343,7 @@ def rays_log_likelihoods(
     model = config.ray_doors
     learn = model == "learn"
     num = poses.shape[0]
-    no_codes = jnp.full((1, scan.label.shape[0]), -1, jnp.int32)
+    no_codes = _no_door_codes(scan)
     stride = door_count_stride(num)
     counted = slice(0, None, stride)
     # Reading beyond doors costs; while every door counts as shut, the fused closed pass.
@@ -385,7 +385,7 @@ def rays_log_likelihoods(
             # (a stratified sample after systematic resampling), each standing for
             # ``stride`` of them, estimates them for a fraction of the cost.
             flat, hit, _ = lookup(u0p[counted], v0p[counted], heading[counted])
-            codes = _door_codes(fields, scan, slot, has_label, flat, hit)
+            codes = _door_codes(fields, slot, has_label, flat, hit)
         return Likelihoods(log_lik, jnp.int32(0), codes)
 
     angle = heading[:, None] + bearing[None, :]  # f32[n, K] map-frame ray headings
@@ -396,7 +396,7 @@ def rays_log_likelihoods(
     codes = no_codes
     if learn:
         log_lik = jax.lax.cond(any_not_shut, lambda: score(model, *hits), lambda: score("closed", *hits))
-        codes = _door_codes(fields, scan, slot, has_label, flat[counted], hit[counted])
+        codes = _door_codes(fields, slot, has_label, flat[counted], hit[counted])
     else:
         log_lik = score(model, *hits)
     return Likelihoods(log_lik, unfinished, codes)
@@ -478,12 +478,15 @@ def _march_particle_rays(
     )
 
 
-def _door_codes(
-    fields: MapFields, scan: Scan, slot: Array, has_label: Array, flat: Array, hit: Array
-) -> Array:
-    """:func:`~sedar_jax.pf.ray_doors.door_codes` of first hits ``flat`` i32[n, K]."""
-    seen_door = (slot == fields.door_slot) & (scan.label > 0)
-    return door_codes(_door_table(fields, None), flat, hit, seen_door, has_label)
+def _door_codes(fields: MapFields, slot: Array, has_label: Array, flat: Array, hit: Array) -> Array:
+    """:func:`~sedar_jax.pf.ray_doors.door_codes` of first hits ``flat`` i32[n, K]
+    (``slot`` means something only where ``has_label``, which door_codes applies)."""
+    return door_codes(_door_table(fields, None), flat, hit, slot == fields.door_slot, has_label)
+
+
+def _no_door_codes(scan: Scan) -> Array:
+    """i32[1, K] of -1: :attr:`Likelihoods.door_codes` of a model that counts no doors."""
+    return jnp.full((1, scan.label.shape[0]), -1, jnp.int32)
 
 
 def _door_table(fields: MapFields, config: FilterConfig | None) -> DoorTable:
@@ -528,7 +531,7 @@ def log_likelihoods(
     if config.mode not in RANGE_MODES:
         raise ValueError(f"unknown sensor mode {config.mode!r}; valid modes: {', '.join(RANGE_MODES)}, rays")
     log_lik = range_log_likelihoods(fields, params, poses, scan, config, tables)
-    return Likelihoods(log_lik, jnp.int32(0), jnp.full((1, scan.label.shape[0]), -1, jnp.int32))
+    return Likelihoods(log_lik, jnp.int32(0), _no_door_codes(scan))
 
 
 def count_terms(fields: MapFields, params: FilterParams, scan: Scan, mode: str) -> Array:

@@ -19,9 +19,10 @@ import numpy as np
 
 from sedar_jax.io.maps import SemanticMap, load_map
 from segmentation.camera import Camera
-from segmentation.floorplan import generate_building
+from segmentation.floorplan import generate_building, generate_corridor_building
 from segmentation.render import (
     aim_at_openings,
+    along_corridors,
     augment_rgb,
     random_style,
     render_frame,
@@ -31,6 +32,9 @@ from segmentation.render import (
 
 TRAIN_SEED_BASE = 0
 EVAL_SEED_BASE = 1_000_000
+# corridor buildings (generate_corridor_building) have their own seed ranges
+CORRIDOR_TRAIN_SEED_BASE = 2_000_000
+CORRIDOR_EVAL_SEED_BASE = 3_000_000
 
 
 def floorplan_root() -> Path:
@@ -76,6 +80,7 @@ def render_set(
     aim_prob: float = 0.5,
     furniture: bool = True,
     progress: bool = False,
+    along_corridor_prob: float = 0.0,
 ) -> RenderedSet:
     """Render ``frames_per_map`` augmented frames in each map, ``styles_per_map`` looks per map.
 
@@ -90,6 +95,9 @@ def render_set(
         aim_prob: fraction of frames turned towards a door or window.
         furniture: add furniture boxes.
         progress: print a line per 20 maps to stderr.
+        along_corridor_prob: fraction of the frames of maps with corridors
+            (``meta["corridors"]``) moved into a corridor, looking along it (after
+            ``aim_prob``); maps without corridors draw the same frames as without it.
     """
     rng = np.random.default_rng(seed)
     base = camera or Camera.kinect()
@@ -117,6 +125,7 @@ def render_set(
             )
             style = random_style(m, rng, h, furniture=furniture)
             poses = aim_at_openings(m, sample_poses(m, rng, int(n)), rng, aim_prob)
+            poses = along_corridors(m, poses, rng, along_corridor_prob)
             for pose in poses:
                 f = render_frame(m, tuple(pose), cam, style, solid=solid)
                 rgbs.append(augment_rgb(f.rgb, rng))
@@ -137,6 +146,11 @@ def render_set(
 def generated_maps(first_seed: int, count: int) -> list[tuple[str, SemanticMap]]:
     """``count`` generated buildings with consecutive seeds."""
     return [(f"generated_{s}", generate_building(s)) for s in range(first_seed, first_seed + count)]
+
+
+def corridor_maps(first_seed: int, count: int) -> list[tuple[str, SemanticMap]]:
+    """``count`` generated corridor buildings (office wings) with consecutive seeds."""
+    return [(f"corridor_{s}", generate_corridor_building(s)) for s in range(first_seed, first_seed + count)]
 
 
 def real_maps(root: Path | None = None) -> list[tuple[str, SemanticMap]]:

@@ -4,11 +4,14 @@
 
 Test buildings: ``--generated`` buildings from ``EVAL_SEED_BASE`` (the training script
 uses other seeds) and every real floorplan in ``shared/data/floorplans`` (CubiCasa5k,
-R2V, ZInD conversions; never used in training). Each is rendered with a fresh random
-appearance, camera at 1.0 m, half the frames aimed at a door or window (as in
-training). Prints per-class IoU, the mean IoU over wall/door/window, pixel accuracy and
-the scanline label accuracy (band vote, see :mod:`segmentation.scanline`), for the
-generated and the real buildings separately and together, as JSON.
+R2V, ZInD conversions; never used in training); these two make the ``all`` set. Apart
+from it, ``--corridor`` office wings from ``CORRIDOR_EVAL_SEED_BASE``, half of their
+frames looking along a corridor (the views of a robot driving through an office).
+Each is rendered with a fresh random appearance, camera at 1.0 m, half the frames
+aimed at a door or window (as in training). Prints per-class IoU, the mean IoU over
+wall/door/window, pixel accuracy and the scanline label accuracy (band vote, see
+:mod:`segmentation.scanline`), for the generated and the real buildings separately and
+together, and for the corridor buildings, as JSON.
 
 ``--colour-baseline`` also scores a per-pixel colour-only classifier (the majority class
 of each RGB bin, 32 levels per channel, fitted on renders of training buildings): the
@@ -28,9 +31,11 @@ import yaml
 
 from segmentation.camera import Camera
 from segmentation.data import (
+    CORRIDOR_EVAL_SEED_BASE,
     EVAL_SEED_BASE,
     TRAIN_SEED_BASE,
     RenderedSet,
+    corridor_maps,
     generated_maps,
     real_maps,
     render_set,
@@ -104,6 +109,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--generated", type=int, default=24, help="unseen generated buildings")
     ap.add_argument("--frames", type=int, default=12, help="frames per generated building")
     ap.add_argument("--real-frames", type=int, default=24, help="frames per real floorplan")
+    ap.add_argument(
+        "--corridor",
+        type=int,
+        default=12,
+        help="unseen corridor buildings (office wings), scored apart from the other sets (0: none)",
+    )
     ap.add_argument("--colour-baseline", action="store_true", help="also score a colour-only classifier")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None, help="also write the results here")
@@ -128,6 +139,16 @@ def main(argv: list[str] | None = None) -> dict:
     real = (
         render_set(reals, args.real_frames, EVAL_SEED + 1, camera, height_range=(1.0, 1.0)) if reals else None
     )
+    corridor = None
+    if args.corridor > 0:
+        corridor = render_set(
+            corridor_maps(CORRIDOR_EVAL_SEED_BASE, args.corridor),
+            args.frames,
+            EVAL_SEED + 3,
+            camera,
+            height_range=(1.0, 1.0),
+            along_corridor_prob=0.5,
+        )
     model = load_model(args.weights)
     t1 = time.time()
     pred_gen = predict(model, gen.rgb)
@@ -144,6 +165,8 @@ def main(argv: list[str] | None = None) -> dict:
         all_truth = np.concatenate([gen.labels, real.labels])
         all_pred = np.concatenate([pred_gen, pred_real])
         result["all"] = scores(all_truth, all_pred, camera)
+    if corridor is not None:  # apart: "all" stays the same frames as before corridors existed
+        result["corridor"] = scores(corridor.labels, predict(model, corridor.rgb), camera)
     result["inference_ms_per_frame_batch32"] = round(1000 * t_inf / n_frames, 2)
     if args.colour_baseline:
         fit = render_set(generated_maps(TRAIN_SEED_BASE, 60), 12, EVAL_SEED + 2, camera)

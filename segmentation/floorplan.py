@@ -195,3 +195,137 @@ def generate_building(
         source=f"generate_building(seed={seed})",
         meta={"inside": inside},
     )
+
+
+def _room_spans(rng: np.random.Generator, start: int, stop: int, width_cells: tuple[int, int]) -> list:
+    """Split [start, stop) into consecutive (a, b) room spans of random width (cells)."""
+    spans, a = [], start
+    while stop - a >= 2 * width_cells[0]:
+        b = a + int(rng.integers(width_cells[0], width_cells[1] + 1))
+        if stop - b < width_cells[0]:
+            break
+        spans.append((a, b))
+        a = b
+    spans.append((a, stop))
+    return spans
+
+
+def generate_corridor_building(seed: int, resolution: float | None = None) -> SemanticMap:
+    """A random office wing: one or two long corridors lined with rooms, as a :class:`SemanticMap`.
+
+    :func:`generate_building`'s rooms are seldom more than a few metres across, so its
+    renders rarely look down a corridor: far walls 10-40 m away and doors seen at a
+    grazing angle, which is most of what a robot driving through an office sees. Here a
+    corridor 1.6-2.8 m wide and 14-40 m long runs between two rows of rooms 2.8-5 m deep,
+    each room with a door onto the corridor and most outer rooms with a window. A second
+    corridor (half of the buildings) lies behind a back-to-back double row of rooms,
+    joined to the first by one or two cross passages. Corridor ends get a window or an
+    exterior door now and then.
+
+    Args:
+        seed: generator seed; the same seed gives the same building.
+        resolution: metres per cell (default: 0.05 or 0.1 at random).
+
+    Returns:
+        The map. ``meta["inside"]``: bool[H, W] free cells inside the building;
+        ``meta["corridors"]``: (r0, r1, c0, c1, axis) cell boxes of the corridors and
+        passages, axis 0 = along the columns (world x), 1 = along the rows (world y).
+    """
+    rng = np.random.default_rng(seed)
+    res = float(resolution if resolution is not None else rng.choice([0.05, 0.05, 0.1]))
+
+    def cells(metres: float) -> int:
+        return max(1, round(metres / res))
+
+    margin = cells(1.0)
+    thick = max(2, cells(rng.uniform(0.1, 0.25)))
+    ext = max(thick, cells(rng.uniform(0.15, 0.35)))
+    length = cells(rng.uniform(14.0, 40.0))
+    corridor_w = cells(rng.uniform(1.6, 2.8))
+    two = rng.random() < 0.5
+    # bands from the top: outer rooms, corridor, rooms[, rooms back to back, corridor, outer rooms]
+    kinds = (
+        ["outer", "corridor", "inner", "inner", "corridor", "outer"]
+        if two
+        else ["outer", "corridor", "outer"]
+    )
+    sizes = [corridor_w if k == "corridor" else cells(rng.uniform(2.8, 5.0)) for k in kinds]
+    H = 2 * margin + 2 * ext + sum(sizes) + thick * (len(sizes) - 1)
+    W = 2 * margin + 2 * ext + length
+    c0, c1 = margin + ext, margin + ext + length
+    labels = np.zeros((H, W), np.uint8)
+    labels[margin : H - margin, margin : W - margin] = WALL
+    bands, r = [], margin + ext
+    for kind, size in zip(kinds, sizes, strict=True):
+        bands.append((kind, r, r + size))
+        r += size + thick
+
+    door_w = (cells(0.8), cells(1.2))
+    room_w = (cells(2.4), cells(4.5))
+    corridors = []
+    inner_spans = _room_spans(rng, c0, c1, room_w) if two else []
+    for i, (kind, a, b) in enumerate(bands):
+        if kind == "corridor":
+            labels[a:b, c0:c1] = 0
+            corridors.append((a, b, c0, c1, 0))
+            continue
+        spans = inner_spans if kind == "inner" else _room_spans(rng, c0, c1, room_w)
+        # the wall band towards this row's corridor, and the exterior one for outer rows
+        towards = (a - thick, a) if i > 0 and bands[i - 1][0] == "corridor" else (b, b + thick)
+        for s0, s1 in spans:
+            labels[a:b, s0 + (thick if s0 > c0 else 0) : s1] = 0
+            edge = cells(0.2)
+            w = int(rng.integers(door_w[0], door_w[1] + 1))
+            lo = s0 + edge + thick  # past the wall to the previous room
+            if s1 - edge - w >= lo:
+                d0 = int(rng.integers(lo, s1 - edge - w + 1))
+                labels[towards[0] : towards[1], d0 : d0 + w] = DOOR
+            if kind == "outer" and rng.random() < 0.7:
+                outside = (a - ext, a) if i == 0 else (b, b + ext)
+                ww = int(rng.integers(cells(0.8), max(cells(0.8), min(cells(2.4), s1 - s0 - cells(0.6))) + 1))
+                if s1 - edge - ww >= lo:
+                    w0 = int(rng.integers(lo, s1 - edge - ww + 1))
+                    labels[outside[0] : outside[1], w0 : w0 + ww] = WINDOW
+            if s0 > c0 and rng.random() < 0.15:  # a door to the neighbouring room
+                dh = int(rng.integers(door_w[0], door_w[1] + 1))
+                if b - a - 2 * edge - dh > 0:
+                    q = int(rng.integers(a + edge, b - edge - dh + 1))
+                    labels[q : q + dh, s0 : s0 + thick] = DOOR
+    if two:  # cross passages through the back-to-back rows join the two corridors
+        top, bottom = bands[1][2], bands[4][1]
+        picks = rng.choice(
+            len(inner_spans), size=min(len(inner_spans), int(rng.integers(1, 3))), replace=False
+        )
+        for k in picks:
+            s0, s1 = inner_spans[int(k)]
+            p0 = s0 + thick
+            p1 = min(s1, p0 + corridor_w)
+            labels[top:bottom, p0:p1] = 0
+            corridors.append((top, bottom, p0, p1, 1))
+    # corridor ends: a window, an exterior door or plain wall
+    for a, b, _p0, _p1, axis in list(corridors):
+        if axis != 0:
+            continue
+        for end in (slice(c0 - ext, c0), slice(c1, c1 + ext)):
+            u = rng.random()
+            cls = WINDOW if u < 0.4 else DOOR if u < 0.65 else 0
+            span = b - a
+            w = min(span - 2, cells(rng.uniform(0.8, 1.6)))
+            if cls and w > 0:
+                q = a + int(rng.integers(0, span - w + 1))
+                labels[q : q + w, end] = cls
+
+    occupancy = np.where((labels == WALL) | (labels == WINDOW), OCCUPIED, FREE).astype(np.int8)
+    outside = np.ones((H, W), bool)
+    outside[margin + ext : H - margin - ext, c0:c1] = False
+    occupancy[outside & (labels == 0)] = UNKNOWN
+    inside = (occupancy == FREE) & (labels == 0) & ~outside
+    return SemanticMap(
+        occupancy=occupancy,
+        labels=labels,
+        classes=dict(MAP_CLASSES),
+        resolution=res,
+        origin=(0.0, 0.0, 0.0),
+        source=f"generate_corridor_building(seed={seed})",
+        meta={"inside": inside, "corridors": tuple(corridors)},
+    )

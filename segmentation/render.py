@@ -713,6 +713,36 @@ def sample_poses(
     return np.stack([x + jitter[0], y + jitter[1], theta], axis=1)
 
 
+def along_corridors(
+    semantic_map: SemanticMap, poses: np.ndarray, rng: np.random.Generator, prob: float
+) -> np.ndarray:
+    """Move a fraction ``prob`` of the poses into a corridor, looking along it.
+
+    Uses ``meta["corridors"]`` ((r0, r1, c0, c1, axis) cell boxes, see
+    :func:`segmentation.floorplan.generate_corridor_building`); maps without it come back
+    unchanged and draw nothing from ``rng``. The heading is the corridor's axis, either
+    way, with 0.35 rad (1 sigma) of jitter. Returns a new f64[n, 3].
+    """
+    poses = np.array(poses, np.float64)
+    boxes = semantic_map.meta.get("corridors") if isinstance(semantic_map.meta, dict) else None
+    if not boxes or prob <= 0.0:
+        return poses
+    ok = free_space(semantic_map, 0.35)
+    areas = np.array([(r1 - r0) * (c1 - c0) for r0, r1, c0, c1, _ in boxes], np.float64)
+    for i in range(poses.shape[0]):
+        if rng.random() >= prob:
+            continue
+        r0, r1, c0, c1, axis = boxes[int(rng.choice(len(boxes), p=areas / areas.sum()))]
+        rows, cols = np.nonzero(ok[r0:r1, c0:c1])
+        if rows.size == 0:
+            continue
+        k = int(rng.integers(rows.size))
+        x, y = semantic_map.pixel_to_world(np.array([r0 + rows[k]]), np.array([c0 + cols[k]]))
+        heading = (0.0 if axis == 0 else math.pi / 2) + (math.pi if rng.random() < 0.5 else 0.0)
+        poses[i] = (float(x[0]), float(y[0]), heading + rng.normal(0.0, 0.35))
+    return poses
+
+
 # ----------------------------------------------------------------------------- sequences on disk
 
 

@@ -4,9 +4,12 @@ a GPU when torch sees one).
     python -m segmentation.train --out segmentation/weights/sedar_seg.pt
 
 Renders a pool of frames from ``--buildings`` generated floorplans (seeds from
-``TRAIN_SEED_BASE``), then runs ``--steps`` AdamW steps of class-weighted cross-entropy
+``TRAIN_SEED_BASE``) and ``--corridor-buildings`` office wings (seeds from
+``CORRIDOR_TRAIN_SEED_BASE``), then runs ``--steps`` AdamW steps of class-weighted cross-entropy
 with random horizontal flips and a one-cycle learning rate. Validation uses buildings
-from ``EVAL_SEED_BASE + 500_000`` (neither trained on nor in ``evaluate``'s set).
+from ``EVAL_SEED_BASE + 500_000`` (neither trained on nor in ``evaluate``'s set), plus
+half as many office wings from ``CORRIDOR_EVAL_SEED_BASE + 500_000`` when corridor
+buildings are trained on.
 """
 
 from __future__ import annotations
@@ -21,7 +24,15 @@ import torch
 import torch.nn.functional as F
 
 from segmentation.camera import Camera
-from segmentation.data import EVAL_SEED_BASE, TRAIN_SEED_BASE, generated_maps, render_set
+from segmentation.data import (
+    CORRIDOR_EVAL_SEED_BASE,
+    CORRIDOR_TRAIN_SEED_BASE,
+    EVAL_SEED_BASE,
+    TRAIN_SEED_BASE,
+    corridor_maps,
+    generated_maps,
+    render_set,
+)
 from segmentation.metrics import SEMANTIC, confusion, iou, scanline_accuracy
 from segmentation.model import SegConfig, UNet, num_parameters
 from segmentation.render import CLASS_NAMES, DOOR, NUM_CLASSES, OTHER, WALL, WINDOW
@@ -105,6 +116,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=str(DEFAULT_WEIGHTS))
     ap.add_argument("--buildings", type=int, default=300)
     ap.add_argument("--frames-per-building", type=int, default=16)
+    ap.add_argument(
+        "--corridor-buildings",
+        type=int,
+        default=0,
+        help="also render this many corridor buildings (office wings, floorplan.generate_corridor_building)",
+    )
+    ap.add_argument(
+        "--along-corridor",
+        type=float,
+        default=0.5,
+        help="share of a corridor building's frames taken in a corridor, looking along it",
+    )
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=3e-3)
@@ -135,13 +158,19 @@ def main(argv: list[str] | None = None) -> None:
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
+    maps = generated_maps(TRAIN_SEED_BASE + args.seed * 100_000, args.buildings)
+    maps += corridor_maps(CORRIDOR_TRAIN_SEED_BASE + args.seed * 100_000, args.corridor_buildings)
     train = render_set(
-        generated_maps(TRAIN_SEED_BASE + args.seed * 100_000, args.buildings),
+        maps,
         args.frames_per_building,
         seed=args.seed,
         progress=True,
+        along_corridor_prob=args.along_corridor,
     )
-    val = render_set(generated_maps(EVAL_SEED_BASE + 500_000, args.val_buildings), 8, seed=args.seed + 1)
+    val_maps = generated_maps(EVAL_SEED_BASE + 500_000, args.val_buildings)
+    if args.corridor_buildings:
+        val_maps += corridor_maps(CORRIDOR_EVAL_SEED_BASE + 500_000, max(1, args.val_buildings // 2))
+    val = render_set(val_maps, 8, seed=args.seed + 1, along_corridor_prob=args.along_corridor)
     t_render = time.time() - t0
     print(f"rendered {len(train.rgb)} train / {len(val.rgb)} val frames in {t_render:.0f} s", file=sys.stderr)
 

@@ -299,13 +299,28 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     from segmentation.weights_io import load_model
 
     out = tmp_path / "tiny.pt"
-    data = ["--buildings", "2", "--frames-per-building", "3", "--val-buildings", "1"]
+    data = ["--buildings", "2", "--corridor-buildings", "1", "--frames-per-building", "3"]
+    data += ["--val-buildings", "1"]
     net = ["--base", "8", "--depth", "2", "--device", "cpu"]
     train.main(["--out", str(out), *data, *net, "--steps", "2", "--batch", "2", "--log-every", "2"])
     model = load_model(out)
     assert model.config.base == 8 and model.config.depth == 2
     info = json.loads(out.with_suffix(".json").read_text())
     assert info["trained_steps"] == 2 and info["device"] == "cpu" and not info.get("partial", False)
+    assert info["train_frames"] == 9  # 2 generated buildings and 1 corridor building, 3 frames each
+
+
+def test_evaluate_scores_corridor_buildings_apart_from_the_test_set(tmp_path):
+    from segmentation import evaluate
+
+    args = ["--generated", "1", "--frames", "2", "--real-frames", "1", "--corridor", "1", "--threads", "1"]
+    result = evaluate.main([*args, "--json", str(tmp_path / "e.json")])
+    real = len(result.get("real_buildings", []))
+    assert result["corridor"]["frames"] == 2
+    assert result["generated"]["frames"] == 2
+    if real:  # the shared floorplans are there: "all" is generated + real, never the corridors
+        assert result["all"]["frames"] == 2 + real
+    assert 0.0 <= result["corridor"]["miou_wall_door_window"] <= 1.0
 
 
 def test_scanline_confusion_becomes_the_filters_label_confusion(tmp_path):

@@ -4,7 +4,9 @@ Buildings are a rectangle (sometimes with a corner cut off) split by recursive b
 space partition into rooms. Every split wall gets one or two doors (free cells labelled
 door, as the dataset spec wants); exterior walls get windows (occupied cells labelled
 window), with the odd window on an interior wall; a few square pillars (wall) add
-clutter. Ids follow the spec's example: ``{1: wall, 2: door, 3: window}``.
+clutter. :func:`generate_corridor_building` makes office wings instead: long corridors
+lined with rooms, the views a robot driving through an office has. Ids follow the
+spec's example: ``{1: wall, 2: door, 3: window}``.
 
 This generator only has to give the renderer variety; it is independent of
 ``sedar_jax.sim.office`` (the localiser's simulator) on purpose: more kinds of building.

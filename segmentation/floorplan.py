@@ -43,6 +43,26 @@ def _split(rng: np.random.Generator, box: tuple[int, int, int, int], min_room: i
         _split(rng, (r0, pos, r1, c1), min_room, out)
 
 
+def _semantic_map(
+    labels: np.ndarray, outside: np.ndarray, res: float, source: str, **meta: object
+) -> SemanticMap:
+    """The map of a generated label grid (u8[H, W]): walls and windows occupied, doors
+    and the rest free, unlabelled cells ``outside`` (bool[H, W]) the building unknown;
+    ``meta["inside"]`` marks the free cells inside, next to any other ``meta``."""
+    occupancy = np.where((labels == WALL) | (labels == WINDOW), OCCUPIED, FREE).astype(np.int8)
+    occupancy[outside & (labels == 0)] = UNKNOWN
+    inside = (occupancy == FREE) & (labels == 0) & ~outside
+    return SemanticMap(
+        occupancy=occupancy,
+        labels=labels,
+        classes=dict(MAP_CLASSES),
+        resolution=res,
+        origin=(0.0, 0.0, 0.0),
+        source=source,
+        meta={"inside": inside, **meta},
+    )
+
+
 def _cut_openings(
     rng: np.random.Generator,
     labels: np.ndarray,
@@ -185,18 +205,7 @@ def generate_building(
         labels[ir, ic] = 0
         outside[ir, ic] = True
 
-    occupancy = np.where((labels == WALL) | (labels == WINDOW), OCCUPIED, FREE).astype(np.int8)
-    occupancy[outside & (labels == 0)] = UNKNOWN
-    inside = (occupancy == FREE) & (labels == 0) & ~outside
-    return SemanticMap(
-        occupancy=occupancy,
-        labels=labels,
-        classes=dict(MAP_CLASSES),
-        resolution=res,
-        origin=(0.0, 0.0, 0.0),
-        source=f"generate_building(seed={seed})",
-        meta={"inside": inside},
-    )
+    return _semantic_map(labels, outside, res, f"generate_building(seed={seed})")
 
 
 def _room_spans(rng: np.random.Generator, start: int, stop: int, width_cells: tuple[int, int]) -> list:
@@ -317,17 +326,7 @@ def generate_corridor_building(seed: int, resolution: float | None = None) -> Se
                 q = a + int(rng.integers(0, span - w + 1))
                 labels[q : q + w, end] = cls
 
-    occupancy = np.where((labels == WALL) | (labels == WINDOW), OCCUPIED, FREE).astype(np.int8)
     outside = np.ones((H, W), bool)
     outside[margin + ext : H - margin - ext, c0:c1] = False
-    occupancy[outside & (labels == 0)] = UNKNOWN
-    inside = (occupancy == FREE) & (labels == 0) & ~outside
-    return SemanticMap(
-        occupancy=occupancy,
-        labels=labels,
-        classes=dict(MAP_CLASSES),
-        resolution=res,
-        origin=(0.0, 0.0, 0.0),
-        source=f"generate_corridor_building(seed={seed})",
-        meta={"inside": inside, "corridors": tuple(corridors)},
-    )
+    source = f"generate_corridor_building(seed={seed})"
+    return _semantic_map(labels, outside, res, source, corridors=tuple(corridors))

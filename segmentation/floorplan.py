@@ -273,6 +273,7 @@ def generate_corridor_building(seed: int, resolution: float | None = None) -> Se
 
     door_w = (cells(0.8), cells(1.2))
     room_w = (cells(2.4), cells(4.5))
+    edge = cells(0.2)  # openings keep this far from a room's corners
     corridors = []
     inner_spans = _room_spans(rng, c0, c1, room_w) if two else []
     for i, (kind, a, b) in enumerate(bands):
@@ -285,18 +286,17 @@ def generate_corridor_building(seed: int, resolution: float | None = None) -> Se
         towards = (a - thick, a) if i > 0 and bands[i - 1][0] == "corridor" else (b, b + thick)
         for s0, s1 in spans:
             labels[a:b, s0 + (thick if s0 > c0 else 0) : s1] = 0
-            edge = cells(0.2)
             w = int(rng.integers(door_w[0], door_w[1] + 1))
             lo = s0 + edge + thick  # past the wall to the previous room
             if s1 - edge - w >= lo:
                 d0 = int(rng.integers(lo, s1 - edge - w + 1))
                 labels[towards[0] : towards[1], d0 : d0 + w] = DOOR
             if kind == "outer" and rng.random() < 0.7:
-                outside = (a - ext, a) if i == 0 else (b, b + ext)
+                exterior = (a - ext, a) if i == 0 else (b, b + ext)
                 ww = int(rng.integers(cells(0.8), max(cells(0.8), min(cells(2.4), s1 - s0 - cells(0.6))) + 1))
                 if s1 - edge - ww >= lo:
                     w0 = int(rng.integers(lo, s1 - edge - ww + 1))
-                    labels[outside[0] : outside[1], w0 : w0 + ww] = WINDOW
+                    labels[exterior[0] : exterior[1], w0 : w0 + ww] = WINDOW
             if s0 > c0 and rng.random() < 0.15:  # a door to the neighbouring room
                 dh = int(rng.integers(door_w[0], door_w[1] + 1))
                 if b - a - 2 * edge - dh > 0:
@@ -314,7 +314,7 @@ def generate_corridor_building(seed: int, resolution: float | None = None) -> Se
             labels[top:bottom, p0:p1] = 0
             corridors.append((top, bottom, p0, p1, 1))
     # corridor ends: a window, an exterior door or plain wall
-    for a, b, _p0, _p1, axis in list(corridors):
+    for a, b, _p0, _p1, axis in corridors:
         if axis != 0:
             continue
         for end in (slice(c0 - ext, c0), slice(c1, c1 + ext)):

@@ -89,7 +89,9 @@ def main(argv: list[str] | None = None) -> None:
         for t, k in zip(frames_with[pick], columns_with[pick], strict=True):
             x, y, yaw = net.groundtruth[t]
             ray = world_ray(semantic_map, stop, x, y, yaw + float(net.bearing[k]), math.inf)
-            if ray.kind == "hit":
+            # distance 0: the true pose stands in a map cell that stops rays (a door of the
+            # world that the map has somewhere else); no range to compare with
+            if ray.kind == "hit" and ray.distance > 0:
                 true_m = ray.distance * semantic_map.resolution
                 relative.append(abs(float(net.range[t, k]) - true_m) / true_m)
         print(json.dumps({"ranges_finite_share": round(float(np.isfinite(net.range).mean()), 3),

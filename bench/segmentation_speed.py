@@ -2,7 +2,8 @@
 
     python bench/segmentation_speed.py [--threads 1] [--weights W] [--device cpu]
 
-Prints one JSON line per batch size (a figure, never pass/fail). The SeDAR paper's
+Prints one JSON line per batch size, labelling each frame once and, as ``sedar segment``
+does by default, with its mirror image too (a figure, never pass/fail). The SeDAR paper's
 network took about 120 ms per frame on a GPU.
 """
 
@@ -15,7 +16,7 @@ import time
 
 import torch
 
-from segmentation.model import num_parameters
+from segmentation.model import class_scores, num_parameters
 from segmentation.segment import pick_device
 from segmentation.weights_io import load_model
 
@@ -28,8 +29,10 @@ def time_batch(
     device: torch.device,
     repeats: int,
     warmup: int = 3,
+    flip: bool = False,
 ) -> float:
-    """Median seconds per forward pass (argmax included) of a u8-range batch."""
+    """Median seconds to label a u8-range batch (argmax included; ``flip``: also the
+    mirrored batch, softmax outputs averaged, as ``sedar segment`` does by default)."""
     x = (torch.rand(batch, 3, height, width, device=device) * 255).floor()
     times = []
     with torch.no_grad():
@@ -37,7 +40,7 @@ def time_batch(
             if device.type == "cuda":
                 torch.cuda.synchronize()
             t = time.perf_counter()
-            model(x).argmax(1)
+            class_scores(model, x, flip).argmax(1)
             if device.type == "cuda":
                 torch.cuda.synchronize()
             if i >= warmup:
@@ -58,13 +61,14 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     device = pick_device(args.device)
     model = load_model(args.weights, device)
-    for batch in (int(b) for b in args.batches.split(",")):
-        sec = time_batch(model, batch, args.height, args.width, device, args.repeats)
+    for batch, flip in ((int(b), f) for b in args.batches.split(",") for f in (False, True)):
+        sec = time_batch(model, batch, args.height, args.width, device, args.repeats, flip=flip)
         print(
             json.dumps(
                 {
                     "bench": "segmentation_speed",
                     "batch": batch,
+                    "flip": flip,
                     "width": args.width,
                     "height": args.height,
                     "ms_per_frame": round(1000 * sec / batch, 2),

@@ -447,6 +447,7 @@ def _cmd_segment(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         floor_range_max=args.floor_range,
         from_labels=args.from_labels,
+        flip=args.flip,
     )
     return 0
 
@@ -556,6 +557,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--from-labels",
         action="store_true",
         help="use the ground-truth labels/ images instead of the network (a perfect segmenter)",
+    )
+    p.add_argument(
+        "--no-flip",
+        dest="flip",
+        action="store_false",
+        help="label each frame once (default: average the network's output with that of the mirrored "
+        "frame, twice the work)",
     )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_segment)

@@ -11,7 +11,9 @@ Each is rendered with a fresh random appearance, camera at 1.0 m, half the frame
 aimed at a door or window (as in training). Prints per-class IoU, the mean IoU over
 wall/door/window, pixel accuracy and the scanline label accuracy (band vote, see
 :mod:`segmentation.scanline`), for the generated and the real buildings separately and
-together, and for the corridor buildings, as JSON.
+together, and for the corridor buildings, as JSON. Each frame is labelled as ``sedar
+segment`` labels it: the network's output averaged with that of the mirrored frame
+(``--no-flip``: once).
 
 ``--colour-baseline`` also scores a per-pixel colour-only classifier (the majority class
 of each RGB bin, 32 levels per channel, fitted on renders of training buildings): the
@@ -41,6 +43,7 @@ from segmentation.data import (
     render_set,
 )
 from segmentation.metrics import SEMANTIC, confusion, iou, label_confusion, scanline_accuracy
+from segmentation.model import predict_classes
 from segmentation.render import CLASS_NAMES, NUM_CLASSES
 from segmentation.weights_io import load_model
 
@@ -93,16 +96,6 @@ def colour_predict(table: np.ndarray, rgb: np.ndarray, levels: int = 32) -> np.n
     return table[(q[..., 0] * levels + q[..., 1]) * levels + q[..., 2]]
 
 
-@torch.no_grad()
-def predict(model: torch.nn.Module, rgb: np.ndarray, batch_size: int = 32) -> np.ndarray:
-    """u8[N, H, W] network labels for u8[N, H, W, 3]."""
-    out = []
-    for i in range(0, len(rgb), batch_size):
-        x = torch.from_numpy(rgb[i : i + batch_size]).permute(0, 3, 1, 2).float()
-        out.append(model(x).argmax(1).to(torch.uint8).numpy())
-    return np.concatenate(out)
-
-
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--weights", default=None, help="state_dict (default: the shipped weights)")
@@ -116,6 +109,12 @@ def main(argv: list[str] | None = None) -> dict:
         help="unseen corridor buildings (office wings), scored apart from the other sets (0: none)",
     )
     ap.add_argument("--colour-baseline", action="store_true", help="also score a colour-only classifier")
+    ap.add_argument(
+        "--no-flip",
+        dest="flip",
+        action="store_false",
+        help="label each frame once (default: average it with its mirror image, as sedar segment does)",
+    )
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None, help="also write the results here")
     ap.add_argument(
@@ -151,12 +150,13 @@ def main(argv: list[str] | None = None) -> dict:
         )
     model = load_model(args.weights)
     t1 = time.time()
-    pred_gen = predict(model, gen.rgb)
-    pred_real = predict(model, real.rgb) if real is not None else None
+    pred_gen = predict_classes(model, gen.rgb, flip=args.flip)
+    pred_real = predict_classes(model, real.rgb, flip=args.flip) if real is not None else None
     t_inf = time.time() - t1
     n_frames = len(gen.rgb) + (len(real.rgb) if real is not None else 0)
     result: dict = {
         "weights": args.weights or "shipped",
+        "flip": args.flip,
         "generated": scores(gen.labels, pred_gen, camera),
     }
     if real is not None:
@@ -166,7 +166,8 @@ def main(argv: list[str] | None = None) -> dict:
         all_pred = np.concatenate([pred_gen, pred_real])
         result["all"] = scores(all_truth, all_pred, camera)
     if corridor is not None:  # apart: "all" stays the same frames as before corridors existed
-        result["corridor"] = scores(corridor.labels, predict(model, corridor.rgb), camera)
+        pred_corridor = predict_classes(model, corridor.rgb, flip=args.flip)
+        result["corridor"] = scores(corridor.labels, pred_corridor, camera)
     result["inference_ms_per_frame_batch32"] = round(1000 * t_inf / n_frames, 2)
     if args.colour_baseline:
         fit = render_set(generated_maps(TRAIN_SEED_BASE, 60), 12, EVAL_SEED + 2, camera)

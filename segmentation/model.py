@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -125,3 +126,40 @@ class UNet(nn.Module):
 def num_parameters(model: nn.Module) -> int:
     """Number of trainable parameters."""
     return sum(p.numel() for p in model.parameters() if p.requires_grad)
+
+
+def class_scores(model: nn.Module, rgb: torch.Tensor, flip: bool = False) -> torch.Tensor:
+    """f32[N, C, H, W] per-pixel class scores whose argmax is the label: the logits, or
+    with ``flip`` the sum of the softmax outputs on ``rgb`` and on its mirror image
+    (mirrored back)."""
+    if not flip:
+        return model(rgb)
+    return model(rgb).softmax(1) + model(rgb.flip(-1)).softmax(1).flip(-1)
+
+
+@torch.no_grad()
+def predict_classes(
+    model: nn.Module,
+    rgb: np.ndarray,
+    device: torch.device | None = None,
+    batch_size: int = 32,
+    flip: bool = False,
+) -> np.ndarray:
+    """u8[N, H, W] most likely class per pixel of u8[N, H, W, 3] RGB images.
+
+    Runs ``model`` in eval mode on ``device`` (default: where its weights are) in batches
+    of ``batch_size``. ``flip`` also labels each image mirrored left to right and
+    averages the two softmax outputs (test-time augmentation: twice the work; the
+    scenes have no handedness, and on the test renders it raised the mean IoU and the
+    scanline accuracy by 1-2 points, segmentation/MODEL_CARD.md).
+    """
+    model.eval()
+    device = next(model.parameters()).device if device is None else device
+    out = []
+    for start in range(0, len(rgb), batch_size):
+        chunk = np.ascontiguousarray(rgb[start : start + batch_size])
+        x = torch.from_numpy(chunk).to(device).permute(0, 3, 1, 2).float()
+        out.append(class_scores(model, x, flip).argmax(1).to(torch.uint8).cpu().numpy())
+    if not out:
+        return np.zeros((0, *rgb.shape[1:3]), np.uint8)
+    return np.concatenate(out)

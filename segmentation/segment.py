@@ -32,6 +32,7 @@ from sedar_jax.io.atomic import atomic_write_with
 from sedar_jax.io.maps import parse_classes, quiet_imread
 from sedar_jax.io.yaml_file import read_yaml_mapping
 from segmentation.camera import Camera, load_camera
+from segmentation.model import predict_classes
 from segmentation.render import CEILING, CLASS_NAMES, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
 from segmentation.scanline import DEFAULT_BAND, extract_scanline, floor_line_range
 from segmentation.weights_io import load_model
@@ -128,13 +129,6 @@ def pick_device(device: str | torch.device | None) -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
-@torch.no_grad()
-def label_images(model: torch.nn.Module, rgb: np.ndarray, device: torch.device) -> np.ndarray:
-    """u8[N, H, W] canonical classes for u8[N, H, W, 3] RGB images."""
-    x = torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(0, 3, 1, 2).float()
-    return model(x).argmax(1).to(torch.uint8).cpu().numpy()
-
-
 def segment_sequence(
     sequence_dir: str | Path,
     weights: str | Path | None = None,
@@ -144,6 +138,7 @@ def segment_sequence(
     band: int = DEFAULT_BAND,
     floor_range_max: float | None = None,
     from_labels: bool = False,
+    flip: bool = True,
 ) -> dict:
     """Rewrite ``label``, ``bearing`` and ``range`` of ``sequence.npz`` from the camera frames.
 
@@ -160,6 +155,8 @@ def segment_sequence(
         from_labels: read the ground-truth ``labels/`` images (map ids, with floor and
             ceiling named in camera.yaml's ``image_classes``) instead of running the
             network: the same scanlines and floor ranges from a perfect segmenter.
+        flip: average the network's output on each frame and on its mirror image
+            (:func:`segmentation.model.predict_classes`; twice the inference time).
 
     Returns:
         Summary: frames, columns, seconds, frames per second, device, count of each label id.
@@ -203,7 +200,8 @@ def segment_sequence(
         if from_labels:
             pred = np.stack([read_label_frame(p, camera) for p in frame_paths[start:stop]])
         else:
-            pred = label_images(model, np.stack([read_rgb(p, camera) for p in frame_paths[start:stop]]), dev)
+            rgb = np.stack([read_rgb(p, camera) for p in frame_paths[start:stop]])
+            pred = predict_classes(model, rgb, dev, batch_size=batch_size, flip=flip)
         for j, i in enumerate(range(start, stop)):
             depth = read_depth(depth_paths[i], camera) if depth_paths is not None else None
             lab, bearing, rng = extract_scanline(pred[j], camera, depth, band=band, ignore=ignore)

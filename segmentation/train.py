@@ -34,7 +34,7 @@ from segmentation.data import (
     render_set,
 )
 from segmentation.metrics import SEMANTIC, confusion, iou, scanline_accuracy
-from segmentation.model import SegConfig, UNet, num_parameters
+from segmentation.model import SegConfig, UNet, num_parameters, predict_classes
 from segmentation.render import CLASS_NAMES, DOOR, NUM_CLASSES, OTHER, WALL, WINDOW
 from segmentation.segment import pick_device
 from segmentation.weights_io import DEFAULT_WEIGHTS, load_model, save_weights
@@ -95,20 +95,6 @@ def warm_start(model: UNet, old: UNet) -> None:
             value[:, w_up + extra :] = src[:, w_up:]
         else:
             raise ValueError(f"cannot warm start {key}: {tuple(src.shape)} -> {tuple(value.shape)}")
-
-
-@torch.no_grad()
-def predict(
-    model: UNet, rgb: np.ndarray, batch_size: int = 32, device: torch.device | None = None
-) -> np.ndarray:
-    """u8[N, H, W] argmax classes for u8[N, H, W, 3] images (on ``device``, default CPU)."""
-    model.eval()
-    device = torch.device("cpu") if device is None else device
-    out = []
-    for i in range(0, len(rgb), batch_size):
-        x = torch.from_numpy(rgb[i : i + batch_size]).to(device).permute(0, 3, 1, 2).float()
-        out.append(model(x).argmax(1).to(torch.uint8).cpu().numpy())
-    return np.concatenate(out)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -214,7 +200,7 @@ def main(argv: list[str] | None = None) -> None:
             sched.step()
         running += float(loss.detach())
         if step % args.log_every == 0 or step == args.steps:
-            pred = predict(model, val.rgb, device=device)
+            pred = predict_classes(model, val.rgb, device)
             ious = iou(confusion(val.labels, pred))
             miou = float(np.nanmean(ious[list(SEMANTIC)]))
             scan_acc, _ = scanline_accuracy(val.labels, pred, Camera.kinect())

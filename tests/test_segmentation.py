@@ -21,7 +21,7 @@ from sedar_jax.io.maps import save_map  # noqa: E402
 from segmentation.camera import Camera, load_camera  # noqa: E402
 from segmentation.data import EVAL_SEED_BASE, real_floorplans  # noqa: E402
 from segmentation.floorplan import generate_building  # noqa: E402
-from segmentation.model import SegConfig, UNet  # noqa: E402
+from segmentation.model import SegConfig, UNet, predict_classes  # noqa: E402
 from segmentation.render import (  # noqa: E402
     CEILING,
     DOOR,
@@ -148,6 +148,30 @@ def test_model_forward_shapes():
     full = UNet(SegConfig(stem_stride=1, base=4, depth=3)).eval()
     with torch.no_grad():
         assert full(torch.rand(1, 3, 33, 41)).shape == (1, 6, 33, 41)
+
+
+def test_predict_classes_flip_is_mirror_symmetric():
+    """Averaging a frame's output with its mirror image's makes the labels of a mirrored
+    frame the mirrored labels (exactly: the same two softmax maps, added the other way
+    round); without the flip, the labels are the argmax of the logits."""
+    torch.manual_seed(0)
+    model = UNet(SegConfig(base=4, depth=2)).eval()
+    rgb = np.random.default_rng(2).integers(0, 256, (3, 40, 64, 3), dtype=np.uint8)
+    with torch.no_grad():  # a head loud enough that the labels vary over the image
+        torch.nn.init.normal_(model.head.weight, std=3.0)
+        model.head.bias.zero_()
+    flipped = predict_classes(model, rgb, batch_size=2, flip=True)
+    mirrored = predict_classes(model, rgb[:, :, ::-1], batch_size=2, flip=True)
+    assert flipped.shape == (3, 40, 64) and flipped.dtype == np.uint8
+    assert len(np.unique(flipped)) >= 3
+    np.testing.assert_array_equal(mirrored, flipped[:, :, ::-1])
+    plain = predict_classes(model, rgb, flip=False)
+    with torch.no_grad():
+        logits = model(torch.from_numpy(rgb).permute(0, 3, 1, 2).float())
+    np.testing.assert_array_equal(plain, logits.argmax(1).numpy())
+    # the plain network is not mirror symmetric, so the flip changes some labels
+    assert not np.array_equal(predict_classes(model, rgb[:, :, ::-1]), plain[:, :, ::-1])
+    assert predict_classes(model, rgb[:0]).shape == (0, 40, 64)
 
 
 def test_shipped_weights_label_unseen_render():

@@ -125,6 +125,11 @@ class Settings:
     # (bench/floorplans.py, docs/RESULTS.md).
     likelihood_exponent: float = 0.1
     tempering_min_ess: float = 0.0
+    # The chance that a whole scan is an outlier (the segmenter failed on that frame:
+    # a door seen from too close to show its frame, a wall texture it has never seen)
+    # and says nothing about the pose. One update then lowers no particle's weight by
+    # more than a factor share / (1 - share) against the best particle's (0 = off).
+    scan_outlier_share: float = 0.0
     ray_max_steps: int = 64
     # Rays longer than this (m) score as a miss; <= 0 means no limit (the map's edge).
     # A cap cuts the likelihood off sharply at a distance the scan knows nothing about:
@@ -198,6 +203,8 @@ _UNIT_INTERVAL = {
     "resample_ess_ratio",
     "localised_min_weight",
 }
+# [0, 1): at 1 a scan would never say anything.
+_BELOW_ONE = {"scan_outlier_share"}
 _POSITIVE_INT = {
     "max_beams",
     "min_particles",
@@ -279,6 +286,8 @@ def _check_value(source: str, name: str, value: Any) -> Any:
             raise InputError(source, name, f"must be >= 0, got {value}")
         if name in _UNIT_INTERVAL and not 0.0 <= value <= 1.0:
             raise InputError(source, name, f"must be in [0, 1], got {value}")
+        if name in _BELOW_ONE and not 0.0 <= value < 1.0:
+            raise InputError(source, name, f"must be in [0, 1), got {value}")
         return value
     if isinstance(default, str):
         choices = _CHOICES[name]
@@ -504,6 +513,9 @@ class FilterParams(NamedTuple):
         tempering_min_ess: f32[] in [0, 1]: adaptive tempering; each update uses the
             largest exponent that keeps the ESS at least this share of the ESS before
             the scan (0 = off: always ``likelihood_exponent``).
+        scan_outlier_share: f32[] in [0, 1): the prior chance that a scan is an outlier
+            that says nothing about the pose; each particle's tempered likelihood p
+            becomes (1 - share) p + share p_best (0 = off).
         update_min_d, update_min_a: f32[] m / rad, motion needed for a filter update.
         pf_err, pf_z: f32[] KLD sampling error bound and normal quantile (AMCL).
         alpha_slow, alpha_fast: f32[] augmented-MCL averaging rates (0 = off).
@@ -535,6 +547,7 @@ class FilterParams(NamedTuple):
     ghost_factor: Any
     likelihood_exponent: Any
     tempering_min_ess: Any
+    scan_outlier_share: Any
     update_min_d: Any
     update_min_a: Any
     pf_err: Any
@@ -650,6 +663,7 @@ def make_params(
         ghost_factor=f32(settings.ghost_factor),
         likelihood_exponent=f32(settings.likelihood_exponent),
         tempering_min_ess=f32(settings.tempering_min_ess),
+        scan_outlier_share=f32(settings.scan_outlier_share),
         update_min_d=f32(settings.update_min_d),
         update_min_a=f32(settings.update_min_a),
         pf_err=f32(settings.pf_err),

@@ -24,6 +24,7 @@ from sedar_jax.pf.resample import (
     _search_sorted,
     adaptive_exponent,
     normalise_log_weights,
+    scan_outlier_mixture,
 )
 
 NUM_KEYS = 4000
@@ -374,3 +375,32 @@ def test_adaptive_exponent_is_finite_on_degenerate_scans() -> None:
     half = prior.at[32:].set(-jnp.inf)
     beta = float(adaptive_exponent(half, jnp.zeros(num), jnp.float32(1.0), jnp.float32(0.9)))
     assert beta == 1.0
+
+
+def test_scan_outlier_mixture_bounds_what_one_scan_can_take_away() -> None:
+    rng = np.random.default_rng(8)
+    log_lik = (-rng.gamma(2.0, 30.0, 500)).astype(np.float32)
+    log_lik[7] = -np.inf  # ruled out by the sensor model: stays ruled out
+    active = np.ones(500, bool)
+    active[-50:] = False
+    log_lik[-1] = 10.0  # an inactive slot's value must not set the scale
+    share = 0.05
+    mixed = np.asarray(scan_outlier_mixture(jnp.asarray(log_lik), jnp.asarray(active), jnp.float32(share)))
+    live = active & np.isfinite(log_lik)
+    best = log_lik[live].max()
+    expected = np.logaddexp(np.log1p(-share) + log_lik, np.log(share) + best)
+    np.testing.assert_allclose(mixed[live], expected[live], rtol=1e-6, atol=1e-5)
+    assert mixed[7] == -np.inf
+    # no live particle falls more than a factor `share` below the best one
+    assert (mixed[live] - mixed[live].max()).min() >= np.log(share) - 1e-5
+    # the weights' order is kept: what the scan prefers, it still prefers
+    order = np.argsort(log_lik[live], kind="stable")
+    assert np.all(np.diff(mixed[live][order]) >= -1e-6)
+    # share 0 (the default) leaves the scan as it is, bit for bit
+    off = np.asarray(scan_outlier_mixture(jnp.asarray(log_lik), jnp.asarray(active), jnp.float32(0.0)))
+    np.testing.assert_array_equal(off, log_lik)
+    # no live particle with a finite likelihood: nothing to mix, no NaN
+    none = np.asarray(
+        scan_outlier_mixture(jnp.full(4, -jnp.inf), jnp.ones(4, bool), jnp.float32(share))
+    )
+    assert np.all(none == -np.inf)

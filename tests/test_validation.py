@@ -344,6 +344,8 @@ def test_tum_not_text(tmp_path: Path) -> None:
         ({"sigma_hit": float("nan")}, "sigma_hit", "finite"),
         ({"likelihood_exponent": 1.5}, "likelihood_exponent", "[0, 1]"),
         ({"recovery_alpha_fast": -1}, "recovery_alpha_fast", "[0, 1]"),
+        ({"scan_outlier_share": 1.0}, "scan_outlier_share", "[0, 1)"),
+        ({"scan_outlier_share": -0.01}, "scan_outlier_share", "[0, 1)"),
         ({"max_particles": 0}, "max_particles", ">= 1"),
         ({"max_particles": 2.5}, "max_particles", "integer"),
         ({"max_particles": 10**12}, "max_particles", "<= 2147483647"),

@@ -42,7 +42,13 @@ from sedar_jax.pf.ray_doors import (
     num_doors,
     shut_share,
 )
-from sedar_jax.pf.resample import RESAMPLERS, adaptive_exponent, effective_sample_size, normalise_log_weights
+from sedar_jax.pf.resample import (
+    RESAMPLERS,
+    adaptive_exponent,
+    effective_sample_size,
+    normalise_log_weights,
+    scan_outlier_mixture,
+)
 from sedar_jax.pf.sensors import BeamTables, Scan, beam_indices, beam_tables, count_terms, log_likelihoods
 
 
@@ -336,7 +342,8 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         )
         log_lik = jnp.where(jnp.isneginf(log_lik), -jnp.inf, exponent * log_lik)
         log_w_unnorm = state.log_weight + log_prior + log_lik
-        log_w, fell_back = normalise_log_weights(log_w_unnorm, active)
+        robust_lik = scan_outlier_mixture(log_lik, active, params.scan_outlier_share)
+        log_w, fell_back = normalise_log_weights(state.log_weight + log_prior + robust_lik, active)
 
         # Augmented MCL (Probabilistic Robotics Table 8.3), in log space. A frame whose
         # scan carries no term (every range NaN, say) says nothing about the fit: it

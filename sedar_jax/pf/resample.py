@@ -95,6 +95,31 @@ def adaptive_exponent(
     return jax.lax.cond(min_ess_ratio > 0, search, lambda: jnp.asarray(max_exponent, jnp.float32))
 
 
+def scan_outlier_mixture(log_lik: Array, active: Array, share: Array) -> Array:
+    """log((1 - share) p + share p_best) of tempered log likelihoods ``log_lik``.
+
+    The scan is an outlier with probability ``share``: the segmenter failed on the
+    frame and its labels say nothing about the pose. The outlier's likelihood is the
+    same for every particle; it is set to the best active particle's, the scale of a
+    scan that fits. So one update lowers no particle's weight by more than a factor
+    ``share`` against the best one's, and one bad frame cannot wipe out the hypothesis
+    that the next frames support. -inf (a particle the
+    sensor model rules out) stays -inf. ``share = 0`` (off) returns ``log_lik``.
+
+    Args:
+        log_lik: f32[N] tempered scan log likelihoods (no NaN).
+        active: bool[N] live slots.
+        share: f32[] in [0, 1).
+
+    Returns:
+        f32[N].
+    """
+    best = jnp.max(jnp.where(active & jnp.isfinite(log_lik), log_lik, -jnp.inf))
+    mixed = jnp.logaddexp(jnp.log1p(-share) + log_lik, jnp.log(share) + best)
+    keep = (share <= 0) | ~jnp.isfinite(best) | jnp.isneginf(log_lik)
+    return jnp.where(keep, log_lik, mixed)
+
+
 def _blocked_scan(
     values: Array, combine: Callable[[Array, Array], Array], across: Callable[[Array], Array], identity: float
 ) -> Array:

@@ -128,7 +128,8 @@ class Settings:
     # The chance that a whole scan is an outlier (the segmenter failed on that frame:
     # a door seen from too close to show its frame, a wall texture it has never seen)
     # and says nothing about the pose. One update then lowers no particle's weight by
-    # more than a factor share / (1 - share) against the best particle's (0 = off).
+    # more than a factor share against the best particle's (0 = off; docs/RELIABILITY.md
+    # section 8).
     scan_outlier_share: float = 0.0
     ray_max_steps: int = 64
     # Rays longer than this (m) score as a miss; <= 0 means no limit (the map's edge).

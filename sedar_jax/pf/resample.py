@@ -103,8 +103,8 @@ def scan_outlier_mixture(log_lik: Array, active: Array, share: Array) -> Array:
     same for every particle; it is set to the best active particle's, the scale of a
     scan that fits. So one update lowers no particle's weight by more than a factor
     ``share`` against the best one's, and one bad frame cannot wipe out the hypothesis
-    that the next frames support. -inf (a particle the
-    sensor model rules out) stays -inf. ``share = 0`` (off) returns ``log_lik``.
+    that the next frames support. -inf (a particle the sensor model rules out) stays
+    -inf. ``share = 0`` (off) returns ``log_lik``.
 
     Args:
         log_lik: f32[N] tempered scan log likelihoods (no NaN).

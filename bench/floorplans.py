@@ -67,7 +67,6 @@ def segmenter_noise(
     u = rng.random((num_frames, num_columns))
     if door and wall:
         out[(label == door) & (u < door_as_wall)] = wall
-    if wall and door:
         out[(label == wall) & (u < wall_as_door)] = door
     if wall and window:
         out[(label == wall) & (u > 1.0 - wall_as_window)] = window

@@ -38,6 +38,7 @@ from segmentation.model import SegConfig, UNet, num_parameters, predict_classes
 from segmentation.render import CLASS_NAMES, DOOR, NUM_CLASSES, OTHER, WALL, WINDOW
 from segmentation.segment import pick_device
 from segmentation.weights_io import DEFAULT_WEIGHTS, load_model, save_weights
+from segmentation.widen import widen_into
 
 
 def soft_dice_loss(logits: torch.Tensor, target: torch.Tensor, classes: tuple[int, ...]) -> torch.Tensor:
@@ -72,12 +73,17 @@ def class_weights(labels: np.ndarray, power: float = 0.5) -> torch.Tensor:
 
 @torch.no_grad()
 def warm_start(model: UNet, old: UNet) -> None:
-    """Copy ``old``'s weights into ``model`` (same base and depth), preserving its function.
+    """Copy ``old``'s weights into ``model`` (same depth), preserving its function.
 
-    Tensors of equal shape are copied. A decoder conv that takes extra column-context
-    channels (``column_context``) gets the old kernel for the upsampled and skip inputs
-    and zeros for the context inputs, so the new network starts as the old one.
+    A wider ``model`` (larger ``base``) gets ``old`` in its first channels
+    (:func:`segmentation.widen.widen_into`). Otherwise tensors of equal shape are
+    copied. A decoder conv that takes extra column-context channels
+    (``column_context``) gets the old kernel for the upsampled and skip inputs and
+    zeros for the context inputs, so the new network starts as the old one.
     """
+    if model.config.base != old.config.base:
+        widen_into(model, old)
+        return
     old_state = old.state_dict()
     new_state = model.state_dict()
     for key, value in new_state.items():
@@ -124,7 +130,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--column-context", action="store_true", help="SegConfig.column_context")
     ap.add_argument("--val-buildings", type=int, default=10)
     ap.add_argument("--log-every", type=int, default=100)
-    ap.add_argument("--init", default=None, help="warm start from these weights (same config)")
+    ap.add_argument(
+        "--init", default=None, help="warm start from these weights (same depth; a smaller base is widened)"
+    )
+    ap.add_argument(
+        "--bf16",
+        action="store_true",
+        help="forward pass in bfloat16 autocast (CPUs with AMX or AVX-512 BF16, GPUs): about 2x faster "
+        "at base 24 on an AMX Xeon; weights, optimiser and loss stay fp32",
+    )
     ap.add_argument("--max-minutes", type=float, default=60.0, help="stop early (and save) after this long")
     ap.add_argument("--weight-power", type=float, default=0.5, help="class weights (median freq / freq) ** p")
     ap.add_argument("--dice", type=float, default=0.0, help="soft-Dice weight (other/wall/door/window)")
@@ -189,7 +203,9 @@ def main(argv: list[str] | None = None) -> None:
         if sched is None:
             for group in opt.param_groups:
                 group["lr"] = args.lr * lr_factor((time.time() - t1) / 60 / args.max_minutes)
-        logits = model(x.contiguous(memory_format=torch.channels_last))
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.bf16):
+            logits = model(x.contiguous(memory_format=torch.channels_last))
+        logits = logits.float()
         loss = F.cross_entropy(logits, y, weight=weights)
         if args.dice > 0:
             loss = loss + args.dice * soft_dice_loss(logits, y, (OTHER, WALL, DOOR, WINDOW))

@@ -316,6 +316,39 @@ def test_segment_sequence_input_errors(tmp_path, building):
         segment_sequence(seq, progress=False)
 
 
+@pytest.mark.parametrize("column_context", [False, True])
+def test_widened_network_computes_what_the_narrow_one_did(column_context):
+    """Widening keeps the narrow network's logits (eval and train mode) and leaves the
+    new channels able to learn: their outgoing weights start at zero but get gradients."""
+    from segmentation.widen import widen_into
+
+    torch.manual_seed(0)
+    narrow = UNet(SegConfig(base=4, depth=2, column_context=column_context))
+    with torch.no_grad():  # non-trivial batch-norm state, as a trained network has
+        for module in narrow.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.running_mean.normal_()
+                module.running_var.uniform_(0.5, 2.0)
+                module.weight.normal_(1.0, 0.3)
+                module.bias.normal_(0.0, 0.3)
+    wide = UNet(SegConfig(base=6, depth=2, column_context=column_context))
+    widen_into(wide, narrow)
+    x = torch.rand(2, 3, 40, 64) * 255
+    for mode in ("eval", "train"):
+        getattr(narrow, mode)()
+        getattr(wide, mode)()
+        with torch.no_grad():
+            np.testing.assert_allclose(wide(x).numpy(), narrow(x).numpy(), atol=2e-4, rtol=1e-4)
+    wide.train()
+    wide(x).square().mean().backward()
+    new_in = wide.head.weight.grad[:, 4:]  # head weights from the 2 new first-stage channels
+    assert float(wide.head.weight.detach()[:, 4:].abs().max()) == 0.0 and float(new_in.abs().max()) > 0.0
+    with pytest.raises(ValueError, match="only base may grow"):
+        widen_into(UNet(SegConfig(base=6, depth=3)), narrow)
+    with pytest.raises(ValueError, match="only base may grow"):
+        widen_into(UNet(SegConfig(base=2, depth=2, column_context=column_context)), narrow)
+
+
 def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     import json
 
@@ -332,6 +365,13 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     info = json.loads(out.with_suffix(".json").read_text())
     assert info["trained_steps"] == 2 and info["device"] == "cpu" and not info.get("partial", False)
     assert info["train_frames"] == 9  # 2 generated buildings and 1 corridor building, 3 frames each
+
+    # warm start into a wider network, the forward pass in bfloat16
+    wide = tmp_path / "wide.pt"
+    wide_net = ["--base", "12", "--depth", "2", "--device", "cpu", "--init", str(out), "--bf16"]
+    train.main(["--out", str(wide), *data, *wide_net, "--steps", "2", "--batch", "2", "--log-every", "2"])
+    assert load_model(wide).config.base == 12
+    assert json.loads(wide.with_suffix(".json").read_text())["args"]["bf16"] is True
 
 
 def test_evaluate_scores_corridor_buildings_apart_from_the_test_set(tmp_path):

@@ -37,7 +37,7 @@ from segmentation.metrics import SEMANTIC, confusion, iou, scanline_accuracy
 from segmentation.model import SegConfig, UNet, num_parameters, predict_classes
 from segmentation.render import CLASS_NAMES, DOOR, NUM_CLASSES, OTHER, WALL, WINDOW
 from segmentation.segment import pick_device
-from segmentation.weights_io import DEFAULT_WEIGHTS, load_model, save_weights
+from segmentation.weights_io import DEFAULT_WEIGHTS, STORAGES, load_model, save_weights
 from segmentation.widen import widen_into
 
 
@@ -132,6 +132,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--log-every", type=int, default=100)
     ap.add_argument(
         "--init", default=None, help="warm start from these weights (same depth; a smaller base is widened)"
+    )
+    ap.add_argument(
+        "--storage",
+        choices=STORAGES,
+        default="fp16",
+        help="how the saved kernels are stored (int8: per-channel, half the size; weights_io)",
     )
     ap.add_argument(
         "--bf16",
@@ -235,7 +241,9 @@ def main(argv: list[str] | None = None) -> None:
                 flush=True,
             )
             running = 0.0
-            save_weights(model, args.out, {"trained_steps": step, "partial": True, "args": vars(args)})
+            save_weights(
+                model, args.out, {"trained_steps": step, "partial": True, "args": vars(args)}, args.storage
+            )
         if (time.time() - t1) / 60 > args.max_minutes:
             print(f"stopping at step {step}: --max-minutes {args.max_minutes} reached", file=sys.stderr)
             break
@@ -251,7 +259,7 @@ def main(argv: list[str] | None = None) -> None:
         "device": str(device),
         "parameters": num_parameters(model),
     }
-    save_weights(model, args.out, info)
+    save_weights(model, args.out, info, args.storage)
     print(json.dumps({"saved": args.out, **info}), flush=True)
 
 

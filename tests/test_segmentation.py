@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 import subprocess
@@ -347,6 +348,40 @@ def test_widened_network_computes_what_the_narrow_one_did(column_context):
         widen_into(UNet(SegConfig(base=6, depth=3)), narrow)
     with pytest.raises(ValueError, match="only base may grow"):
         widen_into(UNet(SegConfig(base=2, depth=2, column_context=column_context)), narrow)
+
+
+def test_int8_weights_are_smaller_and_label_like_fp16(tmp_path):
+    """int8 storage: per-channel kernels within half a step of the original, about half
+    the file of fp16, the same labels on nearly every pixel; the converter keeps the record."""
+    from segmentation.weights_io import SCALE_SUFFIX, main, quantise_kernel, save_weights
+
+    torch.manual_seed(1)
+    model = UNet(SegConfig(base=8, depth=2, column_context=True)).eval()
+    kernel = model.stem[0].weight.detach()
+    q, scale = quantise_kernel(kernel)
+    assert q.dtype == torch.int8 and scale.shape == (kernel.shape[0],)
+    step = scale.reshape(-1, 1, 1, 1)
+    assert float((q.float() * step - kernel).abs().div(step).max()) <= 0.5 + 1e-4
+    save_weights(model, tmp_path / "a.pt", {"note": "x"})
+    save_weights(model, tmp_path / "b.pt", {"note": "x"}, storage="int8")
+    stored = torch.load(tmp_path / "b.pt", weights_only=True)
+    assert stored["stem.0.weight"].dtype == torch.int8 and "stem.0.weight" + SCALE_SUFFIX in stored
+    assert stored["stem.1.weight"].dtype == torch.float16  # batch norm stays fp16
+    def tensor_bytes(state: dict) -> int:
+        return sum(v.numel() * v.element_size() for v in state.values())
+
+    assert tensor_bytes(stored) < 0.55 * tensor_bytes(torch.load(tmp_path / "a.pt", weights_only=True))
+    assert (tmp_path / "b.pt").stat().st_size < (tmp_path / "a.pt").stat().st_size
+    rgb = np.random.default_rng(3).integers(0, 256, (2, 48, 64, 3), dtype=np.uint8)
+    fp16 = predict_classes(load_model(tmp_path / "a.pt"), rgb)
+    int8 = predict_classes(load_model(tmp_path / "b.pt"), rgb)
+    assert np.mean(fp16 == int8) > 0.97
+    main([str(tmp_path / "a.pt"), str(tmp_path / "c.pt"), "--storage", "int8"])
+    meta = json.loads((tmp_path / "c.json").read_text())
+    assert meta["storage"] == "int8" and meta["note"] == "x" and meta["converted_from"]["storage"] == "fp16"
+    np.testing.assert_array_equal(predict_classes(load_model(tmp_path / "c.pt"), rgb), int8)
+    with pytest.raises(ValueError, match="storage"):
+        save_weights(model, tmp_path / "d.pt", storage="int4")
 
 
 def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):

@@ -26,11 +26,13 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 import yaml
 
+from sedar_jax.errors import InputError
 from segmentation.camera import Camera
 from segmentation.data import (
     CORRIDOR_EVAL_SEED_BASE,
@@ -45,7 +47,7 @@ from segmentation.data import (
 from segmentation.metrics import SEMANTIC, confusion, iou, label_confusion, scanline_accuracy
 from segmentation.model import predict_classes
 from segmentation.render import CLASS_NAMES, NUM_CLASSES
-from segmentation.weights_io import load_model
+from segmentation.weights_io import DEFAULT_WEIGHTS, load_model
 
 EVAL_SEED = 12345
 
@@ -96,6 +98,21 @@ def colour_predict(table: np.ndarray, rgb: np.ndarray, levels: int = 32) -> np.n
     return table[(q[..., 0] * levels + q[..., 1]) * levels + q[..., 2]]
 
 
+def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: Camera, flip: bool) -> dict:
+    """Scores on the first ``count`` generated buildings of the weights' last training
+    run, each frame as that run rendered it (the render is sequential in one seeded
+    generator, so a prefix of the buildings gives the same frames)."""
+    sidecar = Path(weights).with_suffix(".json") if weights else DEFAULT_WEIGHTS.with_suffix(".json")
+    try:
+        run = json.loads(sidecar.read_text())["args"]
+        seed, frames = int(run["seed"]), int(run["frames_per_building"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(sidecar, "args", f"no training record to rebuild its frames from ({exc})") from None
+    maps = generated_maps(TRAIN_SEED_BASE + seed * 100_000, min(count, int(run.get("buildings", count))))
+    fit = render_set(maps, frames, seed=seed, camera=camera)
+    return {"seed": seed, **scores(fit.labels, predict_classes(model, fit.rgb, flip=flip), camera)}
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--weights", default=None, help="state_dict (default: the shipped weights)")
@@ -109,6 +126,15 @@ def main(argv: list[str] | None = None) -> dict:
         help="unseen corridor buildings (office wings), scored apart from the other sets (0: none)",
     )
     ap.add_argument("--colour-baseline", action="store_true", help="also score a colour-only classifier")
+    ap.add_argument(
+        "--train-fit",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also score the first N generated buildings the weights were trained on, rendered as "
+        "training rendered them (seed and frames from the weights' sidecar): how well the network "
+        "fits its own data, against the unseen buildings (underfitting or overfitting)",
+    )
     ap.add_argument(
         "--no-flip",
         dest="flip",
@@ -168,6 +194,8 @@ def main(argv: list[str] | None = None) -> dict:
     if corridor is not None:  # apart: "all" stays the same frames as before corridors existed
         pred_corridor = predict_classes(model, corridor.rgb, flip=args.flip)
         result["corridor"] = scores(corridor.labels, pred_corridor, camera)
+    if args.train_fit > 0:
+        result["training_frames"] = train_fit(model, args.weights, args.train_fit, camera, args.flip)
     result["inference_ms_per_frame_batch32"] = round(1000 * t_inf / n_frames, 2)
     if args.colour_baseline:
         fit = render_set(generated_maps(TRAIN_SEED_BASE, 60), 12, EVAL_SEED + 2, camera)

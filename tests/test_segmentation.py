@@ -408,6 +408,21 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     assert load_model(wide).config.base == 12
     assert json.loads(wide.with_suffix(".json").read_text())["args"]["bf16"] is True
 
+    # the network scored on its own training frames: the first building's, as rendered then
+    from segmentation import evaluate
+    from segmentation.data import TRAIN_SEED_BASE, generated_maps, render_set
+
+    args = ["--generated", "1", "--frames", "1", "--real-frames", "1", "--corridor", "0"]
+    result = evaluate.main([*args, "--weights", str(out), "--train-fit", "1"])
+    assert result["training_frames"]["frames"] == 3 and result["training_frames"]["seed"] == 0
+    maps = generated_maps(TRAIN_SEED_BASE, 2)
+    prefix, whole = render_set(maps[:1], 3, seed=0), render_set(maps, 3, seed=0)
+    np.testing.assert_array_equal(prefix.rgb, whole.rgb[:3])
+    sidecar = out.with_suffix(".json")
+    sidecar.write_text(json.dumps({"config": json.loads(sidecar.read_text())["config"]}))
+    with pytest.raises(InputError, match="no training record"):
+        evaluate.main([*args, "--weights", str(out), "--train-fit", "1"])
+
 
 def test_evaluate_scores_corridor_buildings_apart_from_the_test_set(tmp_path):
     from segmentation import evaluate

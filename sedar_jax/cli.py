@@ -448,6 +448,7 @@ def _cmd_segment(args: argparse.Namespace) -> int:
         floor_range_max=args.floor_range,
         from_labels=args.from_labels,
         flip=args.flip,
+        rescale=args.rescale,
     )
     return 0
 
@@ -564,6 +565,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_false",
         help="label each frame once (default: average the network's output with that of the mirrored "
         "frame, twice the work)",
+    )
+    p.add_argument(
+        "--native-size",
+        dest="rescale",
+        action="store_false",
+        help="feed the frames at their own size (default: resized so that a pixel spans the angle it "
+        "did in training, 160 x 120 at 58 degrees, and the labels resized back)",
     )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_segment)

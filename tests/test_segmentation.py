@@ -213,7 +213,7 @@ def test_import_segmentation_does_not_load_jax():
 
 
 def _sequence(
-    tmp_path: Path, building, num_frames: int = 4, classes: dict | None = None
+    tmp_path: Path, building, num_frames: int = 4, classes: dict | None = None, camera: Camera | None = None
 ) -> tuple[Path, Camera]:
     """A tiny sequence: map, camera frames and a sequence.npz with placeholder scanlines."""
     seq = tmp_path / "seq"
@@ -228,7 +228,7 @@ def _sequence(
         m = replace(m, labels=relabel[m.labels], classes=classes)
     save_map(m, seq)
     poses = sample_poses(m, np.random.default_rng(5), num_frames)
-    camera = write_camera_frames(seq, m, poses, seed=3)
+    camera = write_camera_frames(seq, m, poses, camera=camera, seed=3)
     np.savez(
         seq / "sequence.npz",
         stamp=np.arange(num_frames, dtype=np.float64),
@@ -295,6 +295,37 @@ def test_segment_sequence_rewrites_npz(tmp_path, building):
     assert np.mean(agree) >= 0.4
     assert 2 in np.unique(out["label"])  # the map's wall id, mapped by name
     assert np.isfinite(out["range"]).mean() > 0.3
+
+
+def test_network_size_matches_the_training_pixel_angle():
+    from segmentation.segment import NETWORK_FX, network_size
+
+    assert network_size(Camera.kinect()) is None
+    assert network_size(Camera.kinect(164, 123)) is None  # within 5 %
+    assert network_size(Camera.kinect(640, 480)) == (160, 120)
+    wide = Camera(160, 120, 80.0, 80.0, 79.5, 59.5, 1.0)  # 90 degrees across
+    assert network_size(wide) == (round(160 * NETWORK_FX / 80.0), round(120 * NETWORK_FX / 80.0))
+
+
+def test_segment_sequence_rescales_frames_of_another_camera(tmp_path, building):
+    """640 x 480 frames: labels at the camera's size either way, and much closer to the
+    ground truth when the network sees them at the pixel size it was trained at."""
+    from segmentation.segment import segment_sequence
+
+    seq, camera = _sequence(tmp_path, building, num_frames=6, camera=Camera.kinect(640, 480))
+    _, image_classes = load_camera(seq / "camera.yaml")
+    truth = []
+    for i in range(6):
+        image = cv2.imread(str(seq / "labels" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        truth.append(extract_scanline(image, camera, ignore=tuple(image_classes))[0])
+    accuracy = {}
+    for rescale in (True, False):
+        summary = segment_sequence(seq, progress=False, rescale=rescale)
+        label = np.load(seq / "sequence.npz")["label"]
+        assert label.shape == (6, 640)
+        assert summary["network_input"] == ([160, 120] if rescale else [640, 480])
+        accuracy[rescale] = float(np.mean(label == np.stack(truth)))
+    assert accuracy[True] >= 0.6 and accuracy[True] > accuracy[False] + 0.1, accuracy
 
 
 def test_segment_sequence_input_errors(tmp_path, building):

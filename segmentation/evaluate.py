@@ -45,8 +45,8 @@ from segmentation.data import (
     render_set,
 )
 from segmentation.metrics import SEMANTIC, confusion, iou, label_confusion, scanline_accuracy
-from segmentation.model import predict_classes
 from segmentation.render import CLASS_NAMES, NUM_CLASSES
+from segmentation.segment import label_frames
 from segmentation.weights_io import DEFAULT_WEIGHTS, load_model
 
 EVAL_SEED = 12345
@@ -98,6 +98,14 @@ def colour_predict(table: np.ndarray, rgb: np.ndarray, levels: int = 32) -> np.n
     return table[(q[..., 0] * levels + q[..., 1]) * levels + q[..., 2]]
 
 
+def _image_size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH, e.g. 640x480, got {text!r}") from None
+    return width, height
+
+
 def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: Camera, flip: bool) -> dict:
     """Scores on the first ``count`` generated buildings of the weights' last training
     run, each frame as that run rendered it (the render is sequential in one seeded
@@ -110,7 +118,8 @@ def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: C
         raise InputError(sidecar, "args", f"no training record to rebuild its frames from ({exc})") from None
     maps = generated_maps(TRAIN_SEED_BASE + seed * 100_000, min(count, int(run.get("buildings", count))))
     fit = render_set(maps, frames, seed=seed, camera=camera)
-    return {"seed": seed, **scores(fit.labels, predict_classes(model, fit.rgb, flip=flip), camera)}
+    pred = label_frames(model, fit.rgb, camera, torch.device("cpu"), flip=flip)
+    return {"seed": seed, **scores(fit.labels, pred, camera)}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -141,6 +150,20 @@ def main(argv: list[str] | None = None) -> dict:
         action="store_false",
         help="label each frame once (default: average it with its mirror image, as sedar segment does)",
     )
+    ap.add_argument(
+        "--image-size",
+        type=_image_size,
+        default=(160, 120),
+        metavar="WxH",
+        help="render the test frames at this size (58 degrees across; default 160x120, the training size)",
+    )
+    ap.add_argument(
+        "--native-size",
+        dest="rescale",
+        action="store_false",
+        help="feed frames of another size as they are (default: resized to the training pixel size, "
+        "as sedar segment does)",
+    )
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None, help="also write the results here")
     ap.add_argument(
@@ -151,7 +174,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    camera = Camera.kinect()
+    camera = Camera.kinect(*args.image_size)
     t0 = time.time()
     gen = render_set(
         generated_maps(EVAL_SEED_BASE, args.generated),
@@ -176,13 +199,20 @@ def main(argv: list[str] | None = None) -> dict:
         )
     model = load_model(args.weights)
     t1 = time.time()
-    pred_gen = predict_classes(model, gen.rgb, flip=args.flip)
-    pred_real = predict_classes(model, real.rgb, flip=args.flip) if real is not None else None
+    cpu = torch.device("cpu")
+
+    def label(rgb: np.ndarray) -> np.ndarray:
+        return label_frames(model, rgb, camera, cpu, batch_size=32, flip=args.flip, rescale=args.rescale)
+
+    pred_gen = label(gen.rgb)
+    pred_real = label(real.rgb) if real is not None else None
     t_inf = time.time() - t1
     n_frames = len(gen.rgb) + (len(real.rgb) if real is not None else 0)
     result: dict = {
         "weights": args.weights or "shipped",
         "flip": args.flip,
+        "image_size": list(args.image_size),
+        "rescale": args.rescale,
         "generated": scores(gen.labels, pred_gen, camera),
     }
     if real is not None:
@@ -192,7 +222,7 @@ def main(argv: list[str] | None = None) -> dict:
         all_pred = np.concatenate([pred_gen, pred_real])
         result["all"] = scores(all_truth, all_pred, camera)
     if corridor is not None:  # apart: "all" stays the same frames as before corridors existed
-        pred_corridor = predict_classes(model, corridor.rgb, flip=args.flip)
+        pred_corridor = label(corridor.rgb)
         result["corridor"] = scores(corridor.labels, pred_corridor, camera)
     if args.train_fit > 0:
         result["training_frames"] = train_fit(model, args.weights, args.train_fit, camera, args.flip)

@@ -468,6 +468,18 @@ def test_evaluate_scores_corridor_buildings_apart_from_the_test_set(tmp_path):
     assert 0.0 <= result["corridor"]["miou_wall_door_window"] <= 1.0
 
 
+def test_evaluate_at_another_image_size(capsys):
+    from segmentation import evaluate
+
+    args = ["--generated", "1", "--frames", "2", "--real-frames", "1", "--corridor", "0"]
+    result = evaluate.main([*args, "--image-size", "320x240"])
+    assert result["image_size"] == [320, 240] and result["rescale"] is True
+    assert result["generated"]["frames"] == 2
+    with pytest.raises(SystemExit):
+        evaluate.main([*args, "--image-size", "320"])
+    assert "expected WxH" in capsys.readouterr().err
+
+
 def test_scanline_confusion_becomes_the_filters_label_confusion(tmp_path):
     """Rows are true classes, normalised over every column of that class, so columns
     predicted as other/floor/ceiling (no term in a scan) leave a row summing below 1;

@@ -125,8 +125,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--base", type=int, default=16)
-    ap.add_argument("--depth", type=int, default=4)
+    ap.add_argument(
+        "--base", type=int, default=None, help="channels of the first stage (default: --init's, else 16)"
+    )
+    ap.add_argument("--depth", type=int, default=None, help="downsampling stages (default: --init's, else 4)")
     ap.add_argument("--column-context", action="store_true", help="SegConfig.column_context")
     ap.add_argument("--val-buildings", type=int, default=10)
     ap.add_argument("--log-every", type=int, default=100)
@@ -160,6 +162,9 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
 
     device = pick_device(args.device)
+    old = load_model(args.init) if args.init else None  # before rendering: a bad file fails at once
+    args.base = args.base or (old.config.base if old else 16)
+    args.depth = args.depth or (old.config.depth if old else 4)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
@@ -182,8 +187,8 @@ def main(argv: list[str] | None = None) -> None:
 
     config = SegConfig(base=args.base, depth=args.depth, column_context=args.column_context)
     model = UNet(config)
-    if args.init:
-        warm_start(model, load_model(args.init))
+    if old is not None:
+        warm_start(model, old)
     model = model.to(device, memory_format=torch.channels_last)
     weights = class_weights(train.labels, args.weight_power).to(device)
     print(f"class weights {[round(float(w), 3) for w in weights]}", file=sys.stderr)

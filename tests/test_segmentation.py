@@ -438,6 +438,10 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     train.main(["--out", str(wide), *data, *wide_net, "--steps", "2", "--batch", "2", "--log-every", "2"])
     assert load_model(wide).config.base == 12
     assert json.loads(wide.with_suffix(".json").read_text())["args"]["bf16"] is True
+    again = tmp_path / "again.pt"  # no --base: the warm start's shape
+    short = ["--steps", "1", "--batch", "2", "--log-every", "1"]
+    train.main(["--out", str(again), *data, "--init", str(wide), "--device", "cpu", *short])
+    assert (load_model(again).config.base, load_model(again).config.depth) == (12, 2)
 
     # the network scored on its own training frames: the first building's, as rendered then
     from segmentation import evaluate

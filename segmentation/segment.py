@@ -70,7 +70,7 @@ def label_frames(
     ``rescale`` each frame goes through the network at :func:`network_size` (area
     averaging down, bilinear up) and its labels come back by nearest neighbour."""
     size = network_size(camera) if rescale else None
-    if size is None:
+    if size is None or len(rgb) == 0:
         return predict_classes(model, rgb, device, batch_size=batch_size, flip=flip)
     shrink = size[0] * size[1] < camera.width * camera.height
     how = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR

@@ -16,9 +16,9 @@ of the network: what a perfect segmenter would give, for comparisons.
 
 Frames from another camera are resized before the network so that a pixel spans the
 angle it spanned in training (:data:`NETWORK_FX`), and the labels resized back to the
-camera's size: a CNN does not carry over across scales. Fed native 640 x 480 Kinect
-frames, the shipped network scored 0.26 mIoU (wall/door/window) and 0.56 scanline
-accuracy, against 0.66 and 0.86 on the same frames resized to 160 x 120.
+camera's size: a CNN does not carry over across scales. On the test frames rendered at
+640 x 480 the shipped network scores 0.33 mIoU (wall/door/window) and 0.58 scanline
+accuracy fed them as they are, and 0.68 and 0.85 resized (segmentation/MODEL_CARD.md).
 """
 
 from __future__ import annotations

@@ -8,6 +8,8 @@ and keeps its traceback (exit 1).
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -29,3 +31,13 @@ class InputError(ValueError):
             parts.append(field)
         parts.append(problem)
         super().__init__(": ".join(parts))
+
+
+def run_main(main: Callable[[], object], prog: str) -> None:
+    """Run a ``python -m`` entry point as the CLI runs a subcommand: an
+    :class:`InputError` becomes one line on stderr and exit code 2."""
+    try:
+        main()
+    except InputError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None

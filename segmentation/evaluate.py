@@ -32,7 +32,7 @@ import numpy as np
 import torch
 import yaml
 
-from sedar_jax.errors import InputError
+from sedar_jax.errors import InputError, run_main
 from segmentation.camera import Camera
 from segmentation.data import (
     CORRIDOR_EVAL_SEED_BASE,
@@ -175,6 +175,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     camera = Camera.kinect(*args.image_size)
+    model = load_model(args.weights)  # before rendering: a bad file fails at once
     t0 = time.time()
     gen = render_set(
         generated_maps(EVAL_SEED_BASE, args.generated),
@@ -197,7 +198,6 @@ def main(argv: list[str] | None = None) -> dict:
             height_range=(1.0, 1.0),
             along_corridor_prob=0.5,
         )
-    model = load_model(args.weights)
     t1 = time.time()
     cpu = torch.device("cpu")
 
@@ -246,4 +246,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main, "python -m segmentation.evaluate")

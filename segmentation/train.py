@@ -23,6 +23,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from sedar_jax.errors import run_main
 from segmentation.camera import Camera
 from segmentation.data import (
     CORRIDOR_EVAL_SEED_BASE,
@@ -269,4 +270,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main, "python -m segmentation.train")

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from sedar_jax.errors import InputError
+from sedar_jax.errors import InputError, run_main
 from segmentation.model import SegConfig, UNet
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "sedar_seg.pt"
@@ -115,4 +115,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main, "python -m segmentation.weights_io")

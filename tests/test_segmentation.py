@@ -415,6 +415,23 @@ def test_int8_weights_are_smaller_and_label_like_fp16(tmp_path):
         save_weights(model, tmp_path / "d.pt", storage="int4")
 
 
+@pytest.mark.parametrize("module", ["weights_io", "train", "evaluate"])
+def test_segmentation_entry_points_report_bad_weights_in_one_line(tmp_path, module):
+    missing = tmp_path / "missing.pt"
+    args = {"weights_io": [str(missing), str(tmp_path / "out.pt")], "train": ["--init", str(missing)]}
+    args["evaluate"] = ["--weights", str(missing), "--generated", "1", "--frames", "1", "--corridor", "0"]
+    done = subprocess.run(
+        [sys.executable, "-m", f"segmentation.{module}", *args[module]],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert lines[-1] == f"python -m segmentation.{module}: error: {missing}: weights file not found"
+    assert "Traceback" not in done.stderr
+
+
 def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     import json
 

@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--bf16",
         action="store_true",
-        help="forward pass in bfloat16 autocast (CPUs with AMX or AVX-512 BF16, GPUs): about 2x faster "
+        help="forward pass in bfloat16 autocast (CPUs with AMX or AVX-512 BF16, GPUs): 1.8x faster "
         "at base 24 on an AMX Xeon; weights, optimiser and loss stay fp32",
     )
     ap.add_argument("--max-minutes", type=float, default=60.0, help="stop early (and save) after this long")

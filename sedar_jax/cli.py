@@ -398,13 +398,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     size = None
     if args.rgb:
-        try:
-            width, height = (int(v) for v in args.image_size.lower().split("x"))
-        except ValueError:
-            raise InputError("argument", "--image-size", f"expected WxH, got {args.image_size!r}") from None
-        if width < 2 or height < 2:
-            raise InputError("argument", "--image-size", f"image must be at least 2x2, got {args.image_size}")
-        size = (width, height)
+        # numpy/yaml only: segmentation.camera loads neither torch nor jax
+        from segmentation.camera import parse_image_size
+
+        size = parse_image_size(args.image_size)
     map_path = Path(args.map) if args.map else default_office_path()
     semantic_map = load_map(map_path)
     kwargs: dict[str, Any] = {"num_columns": args.columns}

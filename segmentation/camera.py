@@ -21,6 +21,21 @@ from sedar_jax.io.yaml_file import read_yaml_mapping
 KINECT_HFOV_DEG = 58.0
 
 
+def parse_image_size(text: str) -> tuple[int, int]:
+    """``"WxH"`` (e.g. ``"640x480"``) -> (width, height) in pixels, at least 2 x 2.
+
+    Raises:
+        InputError: not two integers joined by x, or smaller than 2 x 2.
+    """
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError("argument", "--image-size", f"expected WxH, got {text!r}") from None
+    if width < 2 or height < 2:
+        raise InputError("argument", "--image-size", f"image must be at least 2x2, got {text}")
+    return width, height
+
+
 @dataclass(frozen=True)
 class Camera:
     """Pinhole intrinsics plus mounting height.

@@ -33,7 +33,7 @@ import torch
 import yaml
 
 from sedar_jax.errors import InputError, run_main
-from segmentation.camera import Camera
+from segmentation.camera import Camera, parse_image_size
 from segmentation.data import (
     CORRIDOR_EVAL_SEED_BASE,
     EVAL_SEED_BASE,
@@ -99,11 +99,11 @@ def colour_predict(table: np.ndarray, rgb: np.ndarray, levels: int = 32) -> np.n
 
 
 def _image_size(text: str) -> tuple[int, int]:
+    """argparse type: :func:`parse_image_size`, its error as argparse's."""
     try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH, e.g. 640x480, got {text!r}") from None
-    return width, height
+        return parse_image_size(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(exc.problem) from None
 
 
 def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: Camera, flip: bool) -> dict:
@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> dict:
     result: dict = {
         "weights": args.weights or "shipped",
         "flip": args.flip,
-        "image_size": list(args.image_size),
+        "image_size": [camera.width, camera.height],
         "rescale": args.rescale,
         "generated": scores(gen.labels, pred_gen, camera),
     }

@@ -489,6 +489,16 @@ def test_evaluate_scores_corridor_buildings_apart_from_the_test_set(tmp_path):
     assert 0.0 <= result["corridor"]["miou_wall_door_window"] <= 1.0
 
 
+def test_parse_image_size():
+    from segmentation.camera import parse_image_size
+
+    assert parse_image_size("640x480") == (640, 480) and parse_image_size("160X120") == (160, 120)
+    with pytest.raises(InputError, match="expected WxH"):
+        parse_image_size("640")
+    with pytest.raises(InputError, match="at least 2x2"):
+        parse_image_size("1x5")
+
+
 def test_evaluate_at_another_image_size(capsys):
     from segmentation import evaluate
 

@@ -130,7 +130,12 @@ def main(argv: list[str] | None = None) -> None:
         "--base", type=int, default=None, help="channels of the first stage (default: --init's, else 16)"
     )
     ap.add_argument("--depth", type=int, default=None, help="downsampling stages (default: --init's, else 4)")
-    ap.add_argument("--column-context", action="store_true", help="SegConfig.column_context")
+    ap.add_argument(
+        "--column-context",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="SegConfig.column_context (default: --init's, else off)",
+    )
     ap.add_argument("--val-buildings", type=int, default=10)
     ap.add_argument("--log-every", type=int, default=100)
     ap.add_argument(
@@ -166,6 +171,8 @@ def main(argv: list[str] | None = None) -> None:
     old = load_model(args.init) if args.init else None  # before rendering: a bad file fails at once
     args.base = args.base or (old.config.base if old else 16)
     args.depth = args.depth or (old.config.depth if old else 4)
+    if args.column_context is None:
+        args.column_context = old.config.column_context if old else False
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)

@@ -91,7 +91,10 @@ def load_model(weights: str | Path | None = None, device: str | torch.device = "
         state = torch.load(path, map_location="cpu", weights_only=True)
         model.load_state_dict(_restored(state))
     except (RuntimeError, OSError, ValueError, AttributeError) as exc:
-        raise InputError(path, "", f"not a state_dict for this network ({exc.__class__.__name__})") from None
+        hint = "" if sidecar.is_file() else f"; no {sidecar.name} beside it: the default config was assumed"
+        raise InputError(
+            path, "", f"not a state_dict for this network ({exc.__class__.__name__}{hint})"
+        ) from None
     return model.to(device).eval()
 
 

@@ -441,7 +441,7 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     out = tmp_path / "tiny.pt"
     data = ["--buildings", "2", "--corridor-buildings", "1", "--frames-per-building", "3"]
     data += ["--val-buildings", "1"]
-    net = ["--base", "8", "--depth", "2", "--device", "cpu"]
+    net = ["--base", "8", "--depth", "2", "--device", "cpu", "--column-context"]
     train.main(["--out", str(out), *data, *net, "--steps", "2", "--batch", "2", "--log-every", "2"])
     model = load_model(out)
     assert model.config.base == 8 and model.config.depth == 2
@@ -453,12 +453,17 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     wide = tmp_path / "wide.pt"
     wide_net = ["--base", "12", "--depth", "2", "--device", "cpu", "--init", str(out), "--bf16"]
     train.main(["--out", str(wide), *data, *wide_net, "--steps", "2", "--batch", "2", "--log-every", "2"])
-    assert load_model(wide).config.base == 12
+    assert load_model(wide).config.base == 12 and load_model(wide).config.column_context
     assert json.loads(wide.with_suffix(".json").read_text())["args"]["bf16"] is True
-    again = tmp_path / "again.pt"  # no --base: the warm start's shape
+    again = tmp_path / "again.pt"  # no --base, --depth or --column-context: the warm start's shape
     short = ["--steps", "1", "--batch", "2", "--log-every", "1"]
     train.main(["--out", str(again), *data, "--init", str(wide), "--device", "cpu", *short])
-    assert (load_model(again).config.base, load_model(again).config.depth) == (12, 2)
+    config = load_model(again).config
+    assert (config.base, config.depth, config.column_context) == (12, 2, True)
+    alone = tmp_path / "alone.pt"  # the kernels without their sidecar: the default config does not fit
+    alone.write_bytes(again.read_bytes())
+    with pytest.raises(InputError, match=r"no alone\.json beside it"):
+        load_model(alone)
 
     # the network scored on its own training frames: the first building's, as rendered then
     from segmentation import evaluate

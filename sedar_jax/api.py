@@ -261,8 +261,8 @@ class Localiser:
         """Run the compiled scan over ``frames`` (one key per frame is split from ``key``).
 
         With ``chunk``, the frames go through in fixed-size chunks (the last padded with
-        no-op frames, so one program serves every chunk), ``progress`` advances after
-        each and ``on_chunk(frames_done, state)`` sees the state there (e.g. to keep a
+        no-op frames, so one program serves every chunk), ``progress`` advances once
+        each is computed and ``on_chunk(frames_done, state)`` sees the state there (e.g. to keep a
         few particle clouds); the answer is identical to a single scan.
         """
         params = params if params is not None else self.params
@@ -271,6 +271,7 @@ class Localiser:
         if chunk is None or chunk >= num_frames:
             final, infos = self._run(keys, state, frames, self.fields, params)
             if progress is not None:
+                jax.block_until_ready(final)
                 progress.advance(num_frames)
             return final, infos
         pad = (-num_frames) % chunk
@@ -289,6 +290,8 @@ class Localiser:
             state, infos = self._run(keys[start : start + chunk], state, part, self.fields, params)
             pieces.append(infos)
             if progress is not None:
+                # dispatch is asynchronous: without this the bar reaches 100 % at once
+                jax.block_until_ready(state)
                 progress.advance(min(chunk, num_frames - start))
             if on_chunk is not None:
                 on_chunk(min(start + chunk, num_frames), state)

@@ -9,7 +9,9 @@ import time
 class Progress:
     """``with Progress(total, "frames") as bar: bar.advance(n)``.
 
-    Redraws in place on a terminal; elsewhere (CI logs) prints at most every 10 %.
+    Redraws in place on a terminal; elsewhere (CI logs) prints at most every 10 %. The
+    rate (and so the ETA) is measured from the first ``advance`` on, so a slow first
+    step (compilation) does not make the rest look slow.
     Disabled entirely with ``enabled=False``.
     """
 
@@ -22,6 +24,7 @@ class Progress:
         self.start = time.monotonic()
         self._tty = sys.stderr.isatty()
         self._last_decile = -1
+        self._first: tuple[float, int] | None = None  # (time, done) at the first advance
 
     def __enter__(self) -> Progress:
         return self
@@ -35,8 +38,14 @@ class Progress:
         self.done = min(self.done + n, self.total)
         if not self.enabled:
             return
-        elapsed = time.monotonic() - self.start
-        rate = self.done / elapsed if elapsed > 0 else 0.0
+        now = time.monotonic()
+        if self._first is None:
+            # The first step carries start-up costs (JIT compilation); later rates leave it out.
+            self._first = (now, self.done)
+            elapsed, steady = now - self.start, self.done
+        else:
+            elapsed, steady = now - self._first[0], self.done - self._first[1]
+        rate = steady / elapsed if elapsed > 0 else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
         frac = self.done / self.total
         text = (

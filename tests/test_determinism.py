@@ -17,6 +17,7 @@ import pytest
 from sedar_jax.api import Localiser
 from sedar_jax.config import load_settings
 from sedar_jax.io.sequence import Sequence
+from sedar_jax.progress import Progress
 from sedar_jax.sim.office import generate_corridor
 from sedar_jax.sim.simulate import simulate_sequence, write_sequence_dir
 
@@ -85,3 +86,32 @@ def test_two_processes_same_tum_bytes(seq_dir: Path) -> None:
     lines = outputs["a"][0].decode().splitlines()
     assert len(lines) == T and all(len(line.split()) == 8 for line in lines)
     assert np.isfinite(np.loadtxt(seq_dir / "a.tum")).all()
+
+
+class _RecordingProgress(Progress):
+    def __init__(self, total: int) -> None:
+        super().__init__(total, "frames", enabled=False)
+        self.steps: list[int] = []
+
+    def advance(self, n: int = 1) -> None:
+        self.steps.append(n)
+        super().advance(n)
+
+
+def test_chunked_run_gives_the_single_scan_answer(seq: Sequence, seq_dir: Path) -> None:
+    """``chunk`` pads the last chunk with no-op frames; the poses must not change. The
+    progress bar advances per chunk, once the chunk is computed (the state handed to
+    ``on_chunk`` is ready, not still being dispatched)."""
+    settings = load_settings(seq_dir / "cfg.yaml")
+    loc = Localiser.for_sequence(seq, "range-combined", settings, fixed_particles=True)
+    whole = loc.run_sequence(jax.random.key(5), seq, init="room")
+    bar = _RecordingProgress(T)
+    ready: list[bool] = []
+
+    def on_chunk(done: int, state) -> None:
+        ready.append(all(leaf.is_ready() for leaf in jax.tree.leaves(state)))
+
+    chunked = loc.run_sequence(jax.random.key(5), seq, init="room", chunk=16, progress=bar, on_chunk=on_chunk)
+    np.testing.assert_array_equal(chunked.poses, whole.poses)
+    assert bar.steps == [16, 16, 8] and bar.done == T
+    assert ready == [True] * 4  # the initial state, then one per chunk

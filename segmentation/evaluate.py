@@ -45,7 +45,7 @@ from segmentation.data import (
     render_set,
 )
 from segmentation.metrics import SEMANTIC, confusion, iou, label_confusion, scanline_accuracy
-from segmentation.render import CLASS_NAMES, NUM_CLASSES
+from segmentation.render import CLASS_NAMES, MAX_CAMERA_HEIGHT_M, MIN_CAMERA_HEIGHT_M, NUM_CLASSES
 from segmentation.segment import label_frames
 from segmentation.weights_io import DEFAULT_WEIGHTS, load_model
 
@@ -117,9 +117,24 @@ def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: C
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InputError(sidecar, "args", f"no training record to rebuild its frames from ({exc})") from None
     maps = generated_maps(TRAIN_SEED_BASE + seed * 100_000, min(count, int(run.get("buildings", count))))
-    fit = render_set(maps, frames, seed=seed, camera=camera)
+    heights = tuple(run.get("height_range", (0.85, 1.2)))  # runs before the option: the default
+    fit = render_set(maps, frames, seed=seed, camera=camera, height_range=heights)
     pred = label_frames(model, fit.rgb, camera, torch.device("cpu"), flip=flip)
     return {"seed": seed, **scores(fit.labels, pred, camera)}
+
+
+def _camera_height(text: str) -> float:
+    """argparse type: a camera height in metres the renderer can build rooms around."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected metres, got {text!r}") from None
+    if not MIN_CAMERA_HEIGHT_M <= value <= MAX_CAMERA_HEIGHT_M:
+        raise argparse.ArgumentTypeError(
+            f"{value} m is outside {MIN_CAMERA_HEIGHT_M}-{MAX_CAMERA_HEIGHT_M} m "
+            "(doors, windows and ceilings are drawn around the camera)"
+        )
+    return value
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -164,6 +179,13 @@ def main(argv: list[str] | None = None) -> dict:
         help="feed frames of another size as they are (default: resized to the training pixel size, "
         "as sedar segment does)",
     )
+    ap.add_argument(
+        "--camera-height",
+        type=_camera_height,
+        default=1.0,
+        metavar="M",
+        help="camera height of every test frame, metres (default 1.0; training drew 0.85-1.2)",
+    )
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None, help="also write the results here")
     ap.add_argument(
@@ -177,17 +199,16 @@ def main(argv: list[str] | None = None) -> dict:
     camera = Camera.kinect(*args.image_size)
     model = load_model(args.weights)  # before rendering: a bad file fails at once
     t0 = time.time()
+    heights = (args.camera_height, args.camera_height)
     gen = render_set(
         generated_maps(EVAL_SEED_BASE, args.generated),
         args.frames,
         EVAL_SEED,
         camera,
-        height_range=(1.0, 1.0),
+        height_range=heights,
     )
     reals = real_maps()
-    real = (
-        render_set(reals, args.real_frames, EVAL_SEED + 1, camera, height_range=(1.0, 1.0)) if reals else None
-    )
+    real = render_set(reals, args.real_frames, EVAL_SEED + 1, camera, height_range=heights) if reals else None
     corridor = None
     if args.corridor > 0:
         corridor = render_set(
@@ -195,7 +216,7 @@ def main(argv: list[str] | None = None) -> dict:
             args.frames,
             EVAL_SEED + 3,
             camera,
-            height_range=(1.0, 1.0),
+            height_range=heights,
             along_corridor_prob=0.5,
         )
     t1 = time.time()
@@ -212,6 +233,7 @@ def main(argv: list[str] | None = None) -> dict:
         "weights": args.weights or "shipped",
         "flip": args.flip,
         "image_size": [camera.width, camera.height],
+        "camera_height_m": args.camera_height,
         "rescale": args.rescale,
         "generated": scores(gen.labels, pred_gen, camera),
     }

@@ -35,6 +35,8 @@ OTHER, WALL, DOOR, WINDOW, FLOOR, CEILING = range(6)
 CLASS_NAMES = ("other", "wall", "door", "window", "floor", "ceiling")
 NUM_CLASSES = len(CLASS_NAMES)
 TEX_SIZE = 64
+# camera heights random_style can build a room around (ceiling >= camera + 1 m, <= 3.4 m)
+MIN_CAMERA_HEIGHT_M, MAX_CAMERA_HEIGHT_M = 0.2, 2.0
 
 # material slots of a style
 M_WALL0, M_WALL1, M_DOOR, M_WINDOW, M_FLOOR, M_CEIL, M_DFRAME, M_WFRAME, M_SKIRT, M_HANDLE = range(10)

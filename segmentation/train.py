@@ -36,7 +36,16 @@ from segmentation.data import (
 )
 from segmentation.metrics import SEMANTIC, confusion, iou, scanline_accuracy
 from segmentation.model import SegConfig, UNet, num_parameters, predict_classes
-from segmentation.render import CLASS_NAMES, DOOR, NUM_CLASSES, OTHER, WALL, WINDOW
+from segmentation.render import (
+    CLASS_NAMES,
+    DOOR,
+    MAX_CAMERA_HEIGHT_M,
+    MIN_CAMERA_HEIGHT_M,
+    NUM_CLASSES,
+    OTHER,
+    WALL,
+    WINDOW,
+)
 from segmentation.segment import pick_device
 from segmentation.weights_io import DEFAULT_WEIGHTS, STORAGES, load_model, save_weights
 from segmentation.widen import widen_into
@@ -121,6 +130,15 @@ def main(argv: list[str] | None = None) -> None:
         default=0.5,
         help="share of a corridor building's frames taken in a corridor, looking along it",
     )
+    ap.add_argument(
+        "--height-range",
+        type=float,
+        nargs=2,
+        default=(0.85, 1.2),
+        metavar=("LO", "HI"),
+        help="camera heights of the training (and validation) frames, metres, drawn uniformly per "
+        "appearance (default 0.85 1.2)",
+    )
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=3e-3)
@@ -167,6 +185,11 @@ def main(argv: list[str] | None = None) -> None:
     )
     args = ap.parse_args(argv)
 
+    lo, hi = args.height_range
+    if not MIN_CAMERA_HEIGHT_M <= lo <= hi <= MAX_CAMERA_HEIGHT_M:
+        ap.error(
+            f"--height-range {lo} {hi}: expected {MIN_CAMERA_HEIGHT_M} <= LO <= HI <= {MAX_CAMERA_HEIGHT_M} m"
+        )
     device = pick_device(args.device)
     old = load_model(args.init) if args.init else None  # before rendering: a bad file fails at once
     args.base = args.base or (old.config.base if old else 16)
@@ -179,17 +202,21 @@ def main(argv: list[str] | None = None) -> None:
     t0 = time.time()
     maps = generated_maps(TRAIN_SEED_BASE + args.seed * 100_000, args.buildings)
     maps += corridor_maps(CORRIDOR_TRAIN_SEED_BASE + args.seed * 100_000, args.corridor_buildings)
+    heights = tuple(args.height_range)
     train = render_set(
         maps,
         args.frames_per_building,
         seed=args.seed,
+        height_range=heights,
         progress=True,
         along_corridor_prob=args.along_corridor,
     )
     val_maps = generated_maps(EVAL_SEED_BASE + 500_000, args.val_buildings)
     if args.corridor_buildings:
         val_maps += corridor_maps(CORRIDOR_EVAL_SEED_BASE + 500_000, max(1, args.val_buildings // 2))
-    val = render_set(val_maps, 8, seed=args.seed + 1, along_corridor_prob=args.along_corridor)
+    val = render_set(
+        val_maps, 8, seed=args.seed + 1, height_range=heights, along_corridor_prob=args.along_corridor
+    )
     t_render = time.time() - t0
     print(f"rendered {len(train.rgb)} train / {len(val.rgb)} val frames in {t_render:.0f} s", file=sys.stderr)
 

@@ -432,7 +432,7 @@ def test_segmentation_entry_points_report_bad_weights_in_one_line(tmp_path, modu
     assert "Traceback" not in done.stderr
 
 
-def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
+def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path, monkeypatch):
     import json
 
     from segmentation import train
@@ -457,7 +457,8 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     assert json.loads(wide.with_suffix(".json").read_text())["args"]["bf16"] is True
     again = tmp_path / "again.pt"  # no --base, --depth or --column-context: the warm start's shape
     short = ["--steps", "1", "--batch", "2", "--log-every", "1"]
-    train.main(["--out", str(again), *data, "--init", str(wide), "--device", "cpu", *short])
+    heights = ["--height-range", "0.5", "0.7"]
+    train.main(["--out", str(again), *data, "--init", str(wide), "--device", "cpu", *short, *heights])
     config = load_model(again).config
     assert (config.base, config.depth, config.column_context) == (12, 2, True)
     alone = tmp_path / "alone.pt"  # the kernels without their sidecar: the default config does not fit
@@ -475,6 +476,10 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path):
     maps = generated_maps(TRAIN_SEED_BASE, 2)
     prefix, whole = render_set(maps[:1], 3, seed=0), render_set(maps, 3, seed=0)
     np.testing.assert_array_equal(prefix.rgb, whole.rgb[:3])
+    rendered = []  # a run with other camera heights: train-fit renders at that run's heights
+    monkeypatch.setattr(evaluate, "render_set", lambda *a, **k: rendered.append(k) or render_set(*a, **k))
+    evaluate.main([*args, "--weights", str(again), "--train-fit", "1"])
+    assert rendered[-1]["height_range"] == (0.5, 0.7) and rendered[0]["height_range"] == (1.0, 1.0)
     sidecar = out.with_suffix(".json")
     sidecar.write_text(json.dumps({"config": json.loads(sidecar.read_text())["config"]}))
     with pytest.raises(InputError, match="no training record"):
@@ -514,6 +519,19 @@ def test_evaluate_at_another_image_size(capsys):
     with pytest.raises(SystemExit):
         evaluate.main([*args, "--image-size", "320"])
     assert "expected WxH" in capsys.readouterr().err
+
+
+def test_evaluate_at_another_camera_height(capsys):
+    from segmentation import evaluate
+
+    args = ["--generated", "1", "--frames", "2", "--real-frames", "1", "--corridor", "0"]
+    standard, low = evaluate.main(args), evaluate.main([*args, "--camera-height", "0.6"])
+    assert standard["camera_height_m"] == 1.0 and low["camera_height_m"] == 0.6
+    # the same seeds and poses: only the height changed, and with it what the camera sees
+    assert low["generated"]["pixel_accuracy"] != standard["generated"]["pixel_accuracy"]
+    with pytest.raises(SystemExit):
+        evaluate.main([*args, "--camera-height", "2.5"])
+    assert "outside 0.2-2.0 m" in capsys.readouterr().err
 
 
 def test_scanline_confusion_becomes_the_filters_label_confusion(tmp_path):

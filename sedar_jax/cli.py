@@ -446,6 +446,7 @@ def _cmd_segment(args: argparse.Namespace) -> int:
         from_labels=args.from_labels,
         flip=args.flip,
         rescale=args.rescale,
+        **({} if args.min_confidence is None else {"min_confidence": args.min_confidence}),
     )
     return 0
 
@@ -569,6 +570,15 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_false",
         help="feed the frames at their own size (default: resized so that a pixel spans the angle it "
         "did in training, 160 x 120 at 58 degrees, and the labels resized back)",
+    )
+    p.add_argument(
+        "--min-confidence",
+        type=float,
+        default=None,
+        metavar="P",
+        help="a column whose label holds less than this share of the network's probability in the "
+        "horizon band becomes 0, unknown (default: segmentation.segment.DEFAULT_MIN_CONFIDENCE, 0.7, "
+        "chosen on unseen test buildings; 0 keeps every label)",
     )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_segment)

@@ -138,6 +138,31 @@ def class_scores(model: nn.Module, rgb: torch.Tensor, flip: bool = False) -> tor
 
 
 @torch.no_grad()
+def predict_probabilities(
+    model: UNet,
+    rgb: np.ndarray,
+    device: torch.device | None = None,
+    batch_size: int = 32,
+    flip: bool = False,
+) -> np.ndarray:
+    """f32[N, C, H, W] per-pixel class probabilities (softmax; with ``flip`` the mean of
+    the frame's and its mirror image's) of u8[N, H, W, 3] RGB images. Their argmax is
+    :func:`predict_classes`'s label."""
+    model.eval()
+    device = next(model.parameters()).device if device is None else device
+    out = []
+    for start in range(0, len(rgb), batch_size):
+        chunk = np.ascontiguousarray(rgb[start : start + batch_size])
+        x = torch.from_numpy(chunk).to(device).permute(0, 3, 1, 2).float()
+        scores = class_scores(model, x, flip)
+        probs = scores / 2 if flip else scores.softmax(1)
+        out.append(probs.float().cpu().numpy())
+    if not out:
+        return np.zeros((0, model.config.num_classes, *rgb.shape[1:3]), np.float32)
+    return np.concatenate(out)
+
+
+@torch.no_grad()
 def predict_classes(
     model: nn.Module,
     rgb: np.ndarray,

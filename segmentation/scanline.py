@@ -52,6 +52,28 @@ def vote_labels(band_labels: np.ndarray, ignore: tuple[int, ...], centre_weight:
     return np.where(votes.max(axis=0) > 0, best, 0).astype(np.uint8)
 
 
+def label_confidence(band_probs: np.ndarray, label: np.ndarray, ignore: tuple[int, ...]) -> np.ndarray:
+    """f32[W]: how sure the network is of each column's scanline label.
+
+    The share of the voted label in the band's probability mass over the classes that
+    vote (not in ``ignore``): mean over the band rows of P(label), over the mean of the
+    voting classes' P. 1 for a column whose label is 0 or whose band holds no voting mass.
+
+    Args:
+        band_probs: f[C, B, W] class probabilities of the band rows (C network classes).
+        label: u8[W] the voted label of each column (:func:`vote_labels`).
+        ignore: class ids that do not vote (floor, ceiling).
+    """
+    probs = np.asarray(band_probs, np.float64).mean(axis=1)  # [C, W]
+    voting = np.ones(probs.shape[0], bool)
+    voting[[c for c in ignore if c < probs.shape[0]]] = False
+    mass = probs[voting].sum(axis=0)
+    label = np.asarray(label, np.int64)
+    mine = probs[np.clip(label, 0, probs.shape[0] - 1), np.arange(label.size)]
+    share = np.divide(mine, mass, out=np.ones_like(mass), where=mass > 0)
+    return np.where(label == 0, 1.0, share).astype(np.float32)
+
+
 def extract_scanline(
     label_image: np.ndarray,
     camera: Camera,

@@ -38,14 +38,27 @@ from sedar_jax.io.atomic import atomic_write_with
 from sedar_jax.io.maps import parse_classes, quiet_imread
 from sedar_jax.io.yaml_file import read_yaml_mapping
 from segmentation.camera import Camera, load_camera
-from segmentation.model import predict_classes
+from segmentation.model import predict_classes, predict_probabilities
 from segmentation.render import CEILING, CLASS_NAMES, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
-from segmentation.scanline import DEFAULT_BAND, extract_scanline, floor_line_range
+from segmentation.scanline import (
+    DEFAULT_BAND,
+    band_rows,
+    extract_scanline,
+    floor_line_range,
+    label_confidence,
+)
 from segmentation.weights_io import load_model
 
 #: Focal length (pixels) of the frames the network learnt from: ``segmentation.train``
 #: renders with :meth:`Camera.kinect` (160 x 120, 58 degrees horizontal field of view).
 NETWORK_FX = Camera.kinect().fx
+
+#: Columns whose label holds less than this share of the band's probability become 0
+#: ("unknown"). Chosen on the unseen test buildings of ``segmentation.evaluate``, not on
+#: any sequence: the smallest step of 0.05 at which the labels kept are right at least
+#: 90 % of the time (stage 8: 0.70 keeps 88 % of the labelled columns, 0.91 right,
+#: against 0.87 for all of them). segmentation/MODEL_CARD.md has the whole curve.
+DEFAULT_MIN_CONFIDENCE = 0.7
 
 
 def network_size(camera: Camera) -> tuple[int, int] | None:
@@ -65,19 +78,41 @@ def label_frames(
     batch_size: int = 16,
     flip: bool = True,
     rescale: bool = True,
-) -> np.ndarray:
+    probability_rows: np.ndarray | None = None,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """u8[B, H, W] network class ids of u8[B, H, W, 3] frames of ``camera``; with
     ``rescale`` each frame goes through the network at :func:`network_size` (area
-    averaging down, bilinear up) and its labels come back by nearest neighbour."""
+    averaging down, bilinear up) and its labels come back by nearest neighbour.
+
+    With ``probability_rows`` (i64[R] image rows) also returns the class probabilities
+    of those rows, f32[B, C, R, W] (resized back bilinearly): (labels, probabilities).
+    """
     size = network_size(camera) if rescale else None
-    if size is None or len(rgb) == 0:
-        return predict_classes(model, rgb, device, batch_size=batch_size, flip=flip)
-    shrink = size[0] * size[1] < camera.width * camera.height
-    how = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
-    small = np.stack([cv2.resize(frame, size, interpolation=how) for frame in rgb])
-    pred = predict_classes(model, small, device, batch_size=batch_size, flip=flip)
-    back = (camera.width, camera.height)
-    return np.stack([cv2.resize(p, back, interpolation=cv2.INTER_NEAREST) for p in pred])
+    if size is not None and len(rgb):
+        shrink = size[0] * size[1] < camera.width * camera.height
+        how = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
+        frames = np.stack([cv2.resize(frame, size, interpolation=how) for frame in rgb])
+    else:
+        frames = rgb
+    if probability_rows is None:
+        pred = predict_classes(model, frames, device, batch_size=batch_size, flip=flip)
+        probs = None
+    else:
+        probs = predict_probabilities(model, frames, device, batch_size=batch_size, flip=flip)
+        pred = probs.argmax(axis=1).astype(np.uint8)
+    if frames is not rgb:
+        back = (camera.width, camera.height)
+        pred = np.stack([cv2.resize(p, back, interpolation=cv2.INTER_NEAREST) for p in pred])
+        if probs is not None:
+            probs = np.stack(
+                [
+                    cv2.resize(p.transpose(1, 2, 0), back, interpolation=cv2.INTER_LINEAR).transpose(2, 0, 1)
+                    for p in probs
+                ]
+            )
+    if probability_rows is None:
+        return pred
+    return pred, np.ascontiguousarray(probs[:, :, probability_rows])
 
 
 def map_class_lut(map_yaml: Path) -> np.ndarray:
@@ -182,6 +217,7 @@ def segment_sequence(
     from_labels: bool = False,
     flip: bool = True,
     rescale: bool = True,
+    min_confidence: float = DEFAULT_MIN_CONFIDENCE,
 ) -> dict:
     """Rewrite ``label``, ``bearing`` and ``range`` of ``sequence.npz`` from the camera frames.
 
@@ -202,9 +238,14 @@ def segment_sequence(
             (:func:`segmentation.model.predict_classes`; twice the inference time).
         rescale: run the network at the pixel size it was trained at
             (:func:`label_frames`); False feeds the frames at their own size.
+        min_confidence: a column whose label has a smaller share of the band's
+            probability (:func:`segmentation.scanline.label_confidence`) gets label 0,
+            "unknown", instead of a likely wrong label (0 keeps every label; see
+            :data:`DEFAULT_MIN_CONFIDENCE`). Not applied with ``from_labels``.
 
     Returns:
-        Summary: frames, columns, seconds, frames per second, device, count of each label id.
+        Summary: frames, columns, seconds, frames per second, device, count of each label
+        id, and how many columns were set to 0 for want of confidence.
 
     Raises:
         InputError: missing or corrupt files, image sizes that disagree with camera.yaml,
@@ -215,6 +256,8 @@ def segment_sequence(
         raise InputError(seq, "", "sequence directory not found")
     if batch_size < 1:
         raise InputError("argument", "batch_size", f"must be >= 1, got {batch_size}")
+    if not 0.0 <= min_confidence <= 1.0:
+        raise InputError("argument", "min_confidence", f"must be within 0-1, got {min_confidence}")
     if floor_range_max is not None and not (0.0 < floor_range_max < float("inf")):
         raise InputError("argument", "floor_range", f"must be a finite range > 0 m, got {floor_range_max}")
     camera, image_classes = load_camera(seq / "camera.yaml")
@@ -239,6 +282,8 @@ def segment_sequence(
     labels = np.zeros((T, camera.width), np.uint8)
     ranges = np.full((T, camera.width), np.nan, np.float32)
     bearing = camera.bearings()
+    rows = band_rows(camera, band)
+    abstained = 0
     t0 = time.time()
     for start in range(0, T, batch_size):
         stop = min(start + batch_size, T)
@@ -246,10 +291,14 @@ def segment_sequence(
             pred = np.stack([read_label_frame(p, camera) for p in frame_paths[start:stop]])
         else:
             rgb = np.stack([read_rgb(p, camera) for p in frame_paths[start:stop]])
-            pred = label_frames(model, rgb, camera, dev, batch_size, flip, rescale)
+            pred, band_probs = label_frames(model, rgb, camera, dev, batch_size, flip, rescale, rows)
         for j, i in enumerate(range(start, stop)):
             depth = read_depth(depth_paths[i], camera) if depth_paths is not None else None
             lab, bearing, rng = extract_scanline(pred[j], camera, depth, band=band, ignore=ignore)
+            if not from_labels and min_confidence > 0:
+                unsure = (lab != 0) & (label_confidence(band_probs[j], lab, ignore) < min_confidence)
+                abstained += int(unsure.sum())
+                lab = np.where(unsure, 0, lab).astype(np.uint8)
             if floor_range_max is not None:
                 floor = floor_line_range(pred[j], camera, floor_id)
                 rng = np.where(np.isnan(rng) & (floor < floor_range_max), floor, rng)
@@ -279,4 +328,6 @@ def segment_sequence(
         "device": str(dev),
         "network_input": None if from_labels else list(network_input),
         "label_counts": {int(i): int(c) for i, c in zip(ids, counts, strict=True)},
+        "min_confidence": None if from_labels else min_confidence,
+        "abstained_columns": abstained,
     }

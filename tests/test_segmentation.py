@@ -297,6 +297,70 @@ def test_segment_sequence_rewrites_npz(tmp_path, building):
     assert np.isfinite(out["range"]).mean() > 0.3
 
 
+def test_label_confidence_on_hand_made_band_probabilities():
+    from segmentation.scanline import label_confidence
+
+    # 6 classes, a band of 2 rows, 4 columns; floor (4) and ceiling (5) do not vote
+    probs = np.zeros((NUM_CLASSES, 2, 4))
+    probs[WALL, :, 0] = 0.9
+    probs[DOOR, :, 0] = 0.1  # column 0: wall 0.9 of the voting mass
+    probs[DOOR, :, 1] = [0.6, 0.2]
+    probs[WALL, :, 1] = [0.2, 0.2]
+    probs[FLOOR, :, 1] = [0.2, 0.6]  # column 1: door 0.4, wall 0.2 on average -> 2/3
+    probs[FLOOR, :, 2] = 1.0  # column 2: no voting mass at all
+    probs[OTHER, :, 3] = 1.0  # column 3: voted "other", label 0
+    label = np.array([WALL, DOOR, WALL, OTHER], np.uint8)
+    got = label_confidence(probs, label, ignore=(FLOOR, CEILING))
+    np.testing.assert_allclose(got, [0.9, 2 / 3, 1.0, 1.0], rtol=1e-6)
+    assert got.dtype == np.float32
+
+
+def test_network_probabilities_agree_with_its_labels():
+    from segmentation.model import predict_probabilities
+    from segmentation.scanline import band_rows
+    from segmentation.segment import label_frames
+
+    model = UNet(SegConfig(base=4, depth=2)).eval()
+    rgb = np.random.default_rng(4).integers(0, 256, (3, 48, 64, 3), dtype=np.uint8)
+    probs = predict_probabilities(model, rgb, flip=True)
+    assert probs.shape == (3, NUM_CLASSES, 48, 64)
+    np.testing.assert_allclose(probs.sum(axis=1), 1.0, rtol=1e-5)
+    np.testing.assert_array_equal(probs.argmax(axis=1), predict_classes(model, rgb, flip=True))
+    camera = Camera.kinect(128, 96)  # resized to 160 x 120 for the network and back
+    big = np.random.default_rng(5).integers(0, 256, (2, 96, 128, 3), dtype=np.uint8)
+    rows = band_rows(camera)
+    labels, band = label_frames(model, big, camera, torch.device("cpu"), probability_rows=rows)
+    assert labels.shape == (2, 96, 128) and band.shape == (2, NUM_CLASSES, rows.size, 128)
+    np.testing.assert_allclose(band.sum(axis=1), 1.0, rtol=1e-5)
+    np.testing.assert_array_equal(labels, label_frames(model, big, camera, torch.device("cpu")))
+
+
+def test_segment_sequence_sets_unsure_columns_to_unknown(tmp_path, building):
+    """The default ``min_confidence`` turns some columns to 0 and leaves the others as
+    they were; the labels it keeps are right more often than all of them together."""
+    from segmentation.segment import DEFAULT_MIN_CONFIDENCE, segment_sequence
+
+    seq, camera = _sequence(tmp_path, building, num_frames=6)
+    _, image_classes = load_camera(seq / "camera.yaml")
+    truth = []
+    for i in range(6):
+        image = cv2.imread(str(seq / "labels" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        truth.append(extract_scanline(image, camera, ignore=tuple(image_classes))[0])
+    truth = np.stack(truth)
+    every = segment_sequence(seq, progress=False, min_confidence=0.0)
+    all_labels = np.load(seq / "sequence.npz")["label"]
+    sure = segment_sequence(seq, progress=False)
+    kept = np.load(seq / "sequence.npz")["label"]
+    assert every["abstained_columns"] == 0 and sure["min_confidence"] == DEFAULT_MIN_CONFIDENCE
+    dropped = (kept == 0) & (all_labels != 0)
+    assert sure["abstained_columns"] == int(dropped.sum()) > 0
+    np.testing.assert_array_equal(kept[~dropped], all_labels[~dropped])
+    labelled = all_labels != 0
+    assert np.mean(kept[kept != 0] == truth[kept != 0]) > np.mean(all_labels[labelled] == truth[labelled])
+    with pytest.raises(InputError, match="min_confidence"):
+        segment_sequence(seq, progress=False, min_confidence=1.5)
+
+
 def test_network_size_matches_the_training_pixel_angle():
     from segmentation.segment import NETWORK_FX, network_size
 

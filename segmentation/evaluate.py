@@ -44,12 +44,22 @@ from segmentation.data import (
     real_maps,
     render_set,
 )
-from segmentation.metrics import SEMANTIC, confusion, iou, label_confusion, scanline_accuracy
+from segmentation.metrics import (
+    SEMANTIC,
+    confusion,
+    iou,
+    label_confusion,
+    scanline_accuracy,
+    selective_scanline_accuracy,
+)
 from segmentation.render import CLASS_NAMES, MAX_CAMERA_HEIGHT_M, MIN_CAMERA_HEIGHT_M, NUM_CLASSES
+from segmentation.scanline import band_rows
 from segmentation.segment import label_frames
 from segmentation.weights_io import DEFAULT_WEIGHTS, load_model
 
 EVAL_SEED = 12345
+#: thresholds at which ``scanline_selective`` reports what --min-confidence would keep
+CONFIDENCE_STEPS = tuple(round(0.5 + 0.05 * i, 2) for i in range(10))
 
 
 def scores(truth: np.ndarray, pred: np.ndarray, camera: Camera) -> dict:
@@ -222,11 +232,14 @@ def main(argv: list[str] | None = None) -> dict:
     t1 = time.time()
     cpu = torch.device("cpu")
 
-    def label(rgb: np.ndarray) -> np.ndarray:
-        return label_frames(model, rgb, camera, cpu, batch_size=32, flip=args.flip, rescale=args.rescale)
+    rows = band_rows(camera)
 
-    pred_gen = label(gen.rgb)
-    pred_real = label(real.rgb) if real is not None else None
+    def label(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Labels u8[N, H, W] and band-row probabilities f32[N, C, B, W]."""
+        return label_frames(model, rgb, camera, cpu, 32, args.flip, args.rescale, probability_rows=rows)
+
+    pred_gen, probs_gen = label(gen.rgb)
+    pred_real, probs_real = label(real.rgb) if real is not None else (None, None)
     t_inf = time.time() - t1
     n_frames = len(gen.rgb) + (len(real.rgb) if real is not None else 0)
     result: dict = {
@@ -243,8 +256,12 @@ def main(argv: list[str] | None = None) -> dict:
         all_truth = np.concatenate([gen.labels, real.labels])
         all_pred = np.concatenate([pred_gen, pred_real])
         result["all"] = scores(all_truth, all_pred, camera)
+        all_probs = np.concatenate([probs_gen, probs_real])
+        result["all"]["scanline_selective"] = selective_scanline_accuracy(
+            all_truth, all_pred, all_probs, camera, CONFIDENCE_STEPS
+        )
     if corridor is not None:  # apart: "all" stays the same frames as before corridors existed
-        pred_corridor = label(corridor.rgb)
+        pred_corridor, _ = label(corridor.rgb)
         result["corridor"] = scores(corridor.labels, pred_corridor, camera)
     if args.train_fit > 0:
         result["training_frames"] = train_fit(model, args.weights, args.train_fit, camera, args.flip)

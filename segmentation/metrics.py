@@ -6,7 +6,7 @@ import numpy as np
 
 from segmentation.camera import Camera
 from segmentation.render import CEILING, CLASS_NAMES, DOOR, FLOOR, NUM_CLASSES, WALL, WINDOW
-from segmentation.scanline import extract_scanline
+from segmentation.scanline import extract_scanline, label_confidence
 
 SEMANTIC = (WALL, DOOR, WINDOW)
 
@@ -38,6 +38,47 @@ def scanline_accuracy(truth: np.ndarray, pred: np.ndarray, camera: Camera) -> tu
         lp, _, _ = extract_scanline(p, camera, ignore=(FLOOR, CEILING))
         conf += confusion(lt, lp)
     return float(np.trace(conf) / max(conf.sum(), 1)), conf
+
+
+def selective_scanline_accuracy(
+    truth: np.ndarray,
+    pred: np.ndarray,
+    band_probs: np.ndarray,
+    camera: Camera,
+    thresholds: tuple[float, ...],
+) -> list[dict[str, float]]:
+    """What dropping unsure scanline labels (``sedar segment --min-confidence``) keeps.
+
+    Over the columns the network labels wall, door or window: for each threshold, the
+    share of them whose :func:`~segmentation.scanline.label_confidence` reaches it
+    (``kept``) and the share of those whose label is the true one (``precision``).
+
+    Args:
+        truth, pred: u8[N, H, W] true and predicted class images.
+        band_probs: f[N, C, B, W] the network's class probabilities on the band rows.
+        camera: intrinsics (the band is :func:`~segmentation.scanline.band_rows`'s).
+        thresholds: confidence thresholds, 0-1.
+    """
+    labels, truths, confidences = [], [], []
+    for t, p, probs in zip(truth, pred, band_probs, strict=True):
+        lt, _, _ = extract_scanline(t, camera, ignore=(FLOOR, CEILING))
+        lp, _, _ = extract_scanline(p, camera, ignore=(FLOOR, CEILING))
+        labels.append(lp)
+        truths.append(lt)
+        confidences.append(label_confidence(probs, lp, (FLOOR, CEILING)))
+    lp, lt, c = (np.concatenate(a) for a in (labels, truths, confidences))
+    semantic = np.isin(lp, SEMANTIC)
+    rows = []
+    for th in thresholds:
+        kept = semantic & (c >= th)
+        rows.append(
+            {
+                "min_confidence": round(float(th), 4),
+                "kept": round(float(kept.sum() / max(semantic.sum(), 1)), 4),
+                "precision": round(float(np.mean(lp[kept] == lt[kept])) if kept.any() else float("nan"), 4),
+            }
+        )
+    return rows
 
 
 def label_confusion(conf: np.ndarray) -> dict[str, dict[str, float]]:

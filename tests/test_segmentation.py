@@ -315,6 +315,26 @@ def test_label_confidence_on_hand_made_band_probabilities():
     assert got.dtype == np.float32
 
 
+def test_selective_scanline_accuracy_counts_kept_and_right_columns():
+    from segmentation.metrics import selective_scanline_accuracy
+    from segmentation.scanline import band_rows
+
+    camera = Camera.kinect(4, 6)
+    rows = band_rows(camera)
+    truth = np.full((1, 6, 4), WALL, np.uint8)
+    pred = truth.copy()
+    pred[0, :, 1] = DOOR  # wrong, and unsure
+    pred[0, :, 3] = FLOOR  # no label at all: not counted
+    probs = np.zeros((1, NUM_CLASSES, rows.size, 4), np.float32)
+    probs[0, WALL, :, 0] = 1.0  # right and sure
+    probs[0, DOOR, :, 1], probs[0, WALL, :, 1] = 0.55, 0.45
+    probs[0, WALL, :, 2], probs[0, DOOR, :, 2] = 0.8, 0.2  # right, fairly sure
+    probs[0, FLOOR, :, 3] = 1.0
+    got = selective_scanline_accuracy(truth, pred, probs, camera, (0.5, 0.6, 0.9))
+    third, two_thirds = round(1 / 3, 4), round(2 / 3, 4)
+    assert [(r["kept"], r["precision"]) for r in got] == [(1.0, two_thirds), (two_thirds, 1.0), (third, 1.0)]
+
+
 def test_network_probabilities_agree_with_its_labels():
     from segmentation.model import predict_probabilities
     from segmentation.scanline import band_rows

@@ -58,14 +58,14 @@ class RenderedSet:
     Attributes:
         rgb: u8[N, H, W, 3] augmented camera images.
         labels: u8[N, H, W] canonical class ids.
-        depth: f32[N, H, W] true z-depth, metres.
+        depth: f32[N, H, W] true z-depth, metres (None when rendered ``with_depth=False``).
         building: i32[N] index of the building each frame came from.
         names: name of each building.
     """
 
     rgb: np.ndarray
     labels: np.ndarray
-    depth: np.ndarray
+    depth: np.ndarray | None
     building: np.ndarray
     names: tuple[str, ...]
 
@@ -81,6 +81,7 @@ def render_set(
     furniture: bool = True,
     progress: bool = False,
     along_corridor_prob: float = 0.0,
+    with_depth: bool = True,
 ) -> RenderedSet:
     """Render ``frames_per_map`` augmented frames in each map, ``styles_per_map`` looks per map.
 
@@ -98,6 +99,8 @@ def render_set(
         along_corridor_prob: fraction of the frames of maps with corridors
             (``meta["corridors"]``) moved into a corridor, looking along it (after
             ``aim_prob``); maps without corridors draw the same frames as without it.
+        with_depth: keep the depth images (training does not need them: 48,000 frames
+            of 160 x 120 hold 3.7 GB of depth).
     """
     rng = np.random.default_rng(seed)
     base = camera or Camera.kinect()
@@ -130,14 +133,15 @@ def render_set(
                 f = render_frame(m, tuple(pose), cam, style, solid=solid)
                 rgbs.append(augment_rgb(f.rgb, rng))
                 labs.append(f.labels)
-                deps.append(f.depth)
+                if with_depth:
+                    deps.append(f.depth)
                 bidx.append(b)
         if progress and (b + 1) % 20 == 0:
             print(f"rendered {b + 1} maps, {len(rgbs)} frames, {time.time() - t0:.0f} s", file=sys.stderr)
     return RenderedSet(
         rgb=np.stack(rgbs),
         labels=np.stack(labs),
-        depth=np.stack(deps),
+        depth=np.stack(deps) if with_depth else None,
         building=np.asarray(bidx, np.int32),
         names=tuple(names),
     )

@@ -75,7 +75,9 @@ def lr_factor(progress: float, warmup: float = 0.05) -> float:
 
 def class_weights(labels: np.ndarray, power: float = 0.5) -> torch.Tensor:
     """f32[C]: (median frequency / frequency) ** power, clipped to [0.2, 10]."""
-    freq = np.bincount(labels.ravel(), minlength=NUM_CLASSES).astype(np.float64)
+    freq = np.zeros(NUM_CLASSES, np.float64)
+    for start in range(0, len(labels), 1024):  # bincount widens to int64: 8 bytes a pixel at once
+        freq += np.bincount(labels[start : start + 1024].ravel(), minlength=NUM_CLASSES)
     freq = np.maximum(freq / freq.sum(), 1e-6)
     w = (np.median(freq) / freq) ** power
     return torch.tensor(np.clip(w, 0.2, 10.0), dtype=torch.float32)
@@ -210,6 +212,7 @@ def main(argv: list[str] | None = None) -> None:
         height_range=heights,
         progress=True,
         along_corridor_prob=args.along_corridor,
+        with_depth=False,
     )
     val_maps = generated_maps(EVAL_SEED_BASE + 500_000, args.val_buildings)
     if args.corridor_buildings:

@@ -54,10 +54,11 @@ from segmentation.weights_io import load_model
 NETWORK_FX = Camera.kinect().fx
 
 #: Columns whose label holds less than this share of the band's probability become 0
-#: ("unknown"). Chosen on the unseen test buildings of ``segmentation.evaluate``, not on
-#: any sequence: the smallest step of 0.05 at which the labels kept are right at least
-#: 90 % of the time (stage 8: 0.70 keeps 88 % of the labelled columns, 0.91 right,
-#: against 0.87 for all of them). segmentation/MODEL_CARD.md has the whole curve.
+#: ("unknown"). Chosen for the shipped weights on the unseen test buildings of
+#: ``segmentation.evaluate`` (its ``scanline_selective``), not on any sequence: the
+#: smallest multiple of 0.1 at which the labels kept are right at least 90 % of the
+#: time (stage 8: 0.7 keeps 88 % of the labelled columns, 0.909 right, against 0.872
+#: for all of them). segmentation/MODEL_CARD.md has the whole curve.
 DEFAULT_MIN_CONFIDENCE = 0.7
 
 

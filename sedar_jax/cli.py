@@ -402,6 +402,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         from segmentation.camera import parse_image_size
 
         size = parse_image_size(args.image_size)
+        from segmentation.render import MAX_CAMERA_HEIGHT_M, MIN_CAMERA_HEIGHT_M
+
+        if not MIN_CAMERA_HEIGHT_M <= args.camera_height <= MAX_CAMERA_HEIGHT_M:
+            raise InputError(
+                "argument",
+                "--camera-height",
+                f"{args.camera_height} m is outside {MIN_CAMERA_HEIGHT_M}-{MAX_CAMERA_HEIGHT_M} m",
+            )
     map_path = Path(args.map) if args.map else default_office_path()
     semantic_map = load_map(map_path)
     kwargs: dict[str, Any] = {"num_columns": args.columns}
@@ -428,7 +436,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         from segmentation.camera import Camera
         from segmentation.sim_frames import write_simulation_frames
 
-        camera = write_simulation_frames(args.out, sim, camera=Camera.kinect(*size), seed=args.seed)
+        camera = Camera.kinect(*size, height_m=args.camera_height)
+        camera = write_simulation_frames(args.out, sim, camera=camera, seed=args.seed)
         summary["camera"] = {"width": camera.width, "height": camera.height}
     print(json.dumps(summary))
     return 0
@@ -536,6 +545,13 @@ def build_parser() -> argparse.ArgumentParser:
         "in the simulated world (shifted doors, furniture); `sedar segment` labels them",
     )
     p.add_argument("--image-size", default="160x120", help="camera frames' WxH with --rgb (58 deg HFOV)")
+    p.add_argument(
+        "--camera-height",
+        type=float,
+        default=1.0,
+        metavar="M",
+        help="camera height above the floor with --rgb, metres (optical axis horizontal; default 1.0)",
+    )
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("segment", help="label a sequence's RGB frames with the CNN (loads torch)")

@@ -127,3 +127,33 @@ def test_frame_writer_loads_neither_torch_nor_jax():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_simulate_rgb_at_another_camera_height(tmp_path, capsys):
+    """A lower camera: camera.yaml says so, the horizon still sees the scan's labels, and
+    the floor line read with camera.yaml's height gives the depth image's ranges (the
+    frames were drawn from that height)."""
+    from segmentation.scanline import extract_scanline, floor_line_range
+
+    out = tmp_path / "low"
+    args = ["simulate", "--out", str(out), "--frames", "6", "--columns", "160", "--no-range"]
+    assert main([*args, "--seed", "4", "--rgb", "--camera-height", "0.5"]) == 0
+    camera, image_classes = load_camera(out / "camera.yaml")
+    assert camera.height_m == 0.5
+    floor_id = {name: cid for cid, name in image_classes.items()}["floor"]
+    seq = load_sequence(out)
+    agree, errors = [], []
+    for i in range(seq.num_frames):
+        labels = cv2.imread(str(out / "labels" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        depth = cv2.imread(str(out / "depth" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED) / camera.depth_scale
+        labelled = seq.label[i] > 0
+        agree.append(np.mean(labels[round(camera.cy)][labelled] == seq.label[i][labelled]))
+        _, _, from_depth = extract_scanline(labels, camera, depth, ignore=tuple(image_classes))
+        from_floor = floor_line_range(labels, camera, floor_id)
+        both = np.isfinite(from_depth) & np.isfinite(from_floor)
+        errors.extend(np.abs(from_floor[both] / from_depth[both] - 1.0))
+    assert np.mean(agree) > 0.8
+    assert len(errors) > 100 and np.median(errors) < 0.05
+    capsys.readouterr()
+    assert main(["simulate", "--out", str(tmp_path / "bad"), "--rgb", "--camera-height", "3"]) == 2
+    assert "--camera-height" in capsys.readouterr().err

@@ -14,6 +14,11 @@ network's own floor (:func:`segmentation.scanline.floor_line_range`) when it is 
 ``from_labels`` puts the ground-truth ``labels/`` images through the same code instead
 of the network: what a perfect segmenter would give, for comparisons.
 
+A column whose label the network is unsure of (its share of the band's probability
+below ``min_confidence``, :data:`DEFAULT_MIN_CONFIDENCE`) gets 0, "unknown": the filter
+then gives that column no label term, where a likely wrong label would pull the
+particles towards the wrong place. Its range, if any, is kept.
+
 Frames from another camera are resized before the network so that a pixel spans the
 angle it spanned in training (:data:`NETWORK_FX`), and the labels resized back to the
 camera's size: a CNN does not carry over across scales. On the test frames rendered at

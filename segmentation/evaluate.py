@@ -194,7 +194,8 @@ def main(argv: list[str] | None = None) -> dict:
         type=_camera_height,
         default=1.0,
         metavar="M",
-        help="camera height of every test frame, metres (default 1.0; training drew 0.85-1.2)",
+        help="camera height of every test frame, metres (default 1.0; the heights the weights were trained "
+        "at are in their sidecar, args.height_range, 0.85-1.2 when absent)",
     )
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None, help="also write the results here")

@@ -593,7 +593,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="P",
         help="a column whose label holds less than this share of the network's probability in the "
-        "horizon band becomes 0, unknown (default: segmentation.segment.DEFAULT_MIN_CONFIDENCE, 0.7, "
+        "horizon band becomes 0, unknown (default: segmentation.segment.DEFAULT_MIN_CONFIDENCE, 0.6, "
         "chosen on unseen test buildings; 0 keeps every label)",
     )
     p.add_argument("--quiet", action="store_true")

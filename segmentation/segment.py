@@ -62,9 +62,9 @@ NETWORK_FX = Camera.kinect().fx
 #: ("unknown"). Chosen for the shipped weights on the unseen test buildings of
 #: ``segmentation.evaluate`` (its ``scanline_selective``), not on any sequence: the
 #: smallest multiple of 0.1 at which the labels kept are right at least 90 % of the
-#: time (stage 8: 0.7 keeps 88 % of the labelled columns, 0.909 right, against 0.872
-#: for all of them). segmentation/MODEL_CARD.md has the whole curve.
-DEFAULT_MIN_CONFIDENCE = 0.7
+#: time (stage 9: 0.6 keeps 92 % of the labelled columns, 0.908 right; 0.5 keeps 98 %,
+#: 0.887 right). segmentation/MODEL_CARD.md has the whole curve.
+DEFAULT_MIN_CONFIDENCE = 0.6
 
 
 def network_size(camera: Camera) -> tuple[int, int] | None:

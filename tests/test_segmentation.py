@@ -722,3 +722,13 @@ def test_segment_sequence_from_labels_is_the_ground_truth_scanline(tmp_path, bui
         np.testing.assert_array_equal(out["range"][i], expected_range)
     assert set(np.unique(out["label"]).tolist()) <= {0, *building.classes}
     assert np.isfinite(out["range"]).any() and (out["label"] > 0).any()
+
+
+def test_segment_help_names_the_default_min_confidence(capsys):
+    from sedar_jax.cli import main
+    from segmentation.segment import DEFAULT_MIN_CONFIDENCE
+
+    with pytest.raises(SystemExit):
+        main(["segment", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert f"DEFAULT_MIN_CONFIDENCE, {DEFAULT_MIN_CONFIDENCE}," in help_text

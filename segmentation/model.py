@@ -9,6 +9,7 @@ input size (any H, W; sizes not divisible by 2**depth are padded internally).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -137,6 +138,19 @@ def class_scores(model: nn.Module, rgb: torch.Tensor, flip: bool = False) -> tor
     return model(rgb).softmax(1) + model(rgb.flip(-1)).softmax(1).flip(-1)
 
 
+def _batched_scores(
+    model: nn.Module, rgb: np.ndarray, device: torch.device | None, batch_size: int, flip: bool
+) -> Iterator[torch.Tensor]:
+    """:func:`class_scores` of u8[N, H, W, 3] images, ``batch_size`` at a time, in eval mode
+    on ``device`` (default: where the weights are)."""
+    model.eval()
+    device = next(model.parameters()).device if device is None else device
+    for start in range(0, len(rgb), batch_size):
+        chunk = np.ascontiguousarray(rgb[start : start + batch_size])
+        x = torch.from_numpy(chunk).to(device).permute(0, 3, 1, 2).float()
+        yield class_scores(model, x, flip)
+
+
 @torch.no_grad()
 def predict_probabilities(
     model: UNet,
@@ -148,15 +162,10 @@ def predict_probabilities(
     """f32[N, C, H, W] per-pixel class probabilities (softmax; with ``flip`` the mean of
     the frame's and its mirror image's) of u8[N, H, W, 3] RGB images. Their argmax is
     :func:`predict_classes`'s label."""
-    model.eval()
-    device = next(model.parameters()).device if device is None else device
-    out = []
-    for start in range(0, len(rgb), batch_size):
-        chunk = np.ascontiguousarray(rgb[start : start + batch_size])
-        x = torch.from_numpy(chunk).to(device).permute(0, 3, 1, 2).float()
-        scores = class_scores(model, x, flip)
-        probs = scores / 2 if flip else scores.softmax(1)
-        out.append(probs.float().cpu().numpy())
+    out = [
+        (scores / 2 if flip else scores.softmax(1)).float().cpu().numpy()
+        for scores in _batched_scores(model, rgb, device, batch_size, flip)
+    ]
     if not out:
         return np.zeros((0, model.config.num_classes, *rgb.shape[1:3]), np.float32)
     return np.concatenate(out)
@@ -178,13 +187,10 @@ def predict_classes(
     scenes have no handedness, and on the test renders it raised the mean IoU and the
     scanline accuracy by 1-2 points, segmentation/MODEL_CARD.md).
     """
-    model.eval()
-    device = next(model.parameters()).device if device is None else device
-    out = []
-    for start in range(0, len(rgb), batch_size):
-        chunk = np.ascontiguousarray(rgb[start : start + batch_size])
-        x = torch.from_numpy(chunk).to(device).permute(0, 3, 1, 2).float()
-        out.append(class_scores(model, x, flip).argmax(1).to(torch.uint8).cpu().numpy())
+    out = [
+        scores.argmax(1).to(torch.uint8).cpu().numpy()
+        for scores in _batched_scores(model, rgb, device, batch_size, flip)
+    ]
     if not out:
         return np.zeros((0, *rgb.shape[1:3]), np.uint8)
     return np.concatenate(out)

@@ -397,6 +397,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from sedar_jax.sim.simulate import simulate, write_sequence_dir
 
     size = None
+    if args.camera_height != 1.0 and not args.rgb:
+        raise InputError("argument", "--camera-height", "only with --rgb (the camera frames' height)")
     if args.rgb:
         # numpy/yaml only: segmentation.camera loads neither torch nor jax
         from segmentation.camera import parse_image_size

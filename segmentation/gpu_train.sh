@@ -35,7 +35,7 @@ echo "== train (limit ${limit}s)"
 timeout "$limit" "$PYTHON" -m segmentation.train --out "$OUT/sedar_seg_gpu.pt" \
     --init segmentation/weights/sedar_seg.pt --column-context --seed 5 \
     --buildings "$BUILDINGS" --corridor-buildings "$BUILDINGS" --frames-per-building 12 --batch "$BATCH" --steps 1000000 \
-    --lr 1e-3 --dice 0.5 --time-schedule --max-minutes "$MINUTES" --log-every 250 --threads 8 --bf16 \
+    --lr 1e-3 --dice 0.5 --time-schedule --max-minutes "$MINUTES" --log-every 250 --threads 8 --bf16 --height-range 0.4 1.6 \
     >"$OUT/train.jsonl" 2>"$OUT/train.log"
 echo "   exit $?"
 tail -n 2 "$OUT/train.jsonl"

@@ -157,3 +157,5 @@ def test_simulate_rgb_at_another_camera_height(tmp_path, capsys):
     capsys.readouterr()
     assert main(["simulate", "--out", str(tmp_path / "bad"), "--rgb", "--camera-height", "3"]) == 2
     assert "--camera-height" in capsys.readouterr().err
+    assert main(["simulate", "--out", str(tmp_path / "bad"), "--camera-height", "0.5"]) == 2
+    assert "only with --rgb" in capsys.readouterr().err

@@ -23,6 +23,7 @@ from segmentation.floorplan import generate_building, generate_corridor_building
 from segmentation.render import (
     aim_at_openings,
     along_corridors,
+    approach_doors,
     augment_rgb,
     random_style,
     render_frame,
@@ -82,6 +83,7 @@ def render_set(
     progress: bool = False,
     along_corridor_prob: float = 0.0,
     with_depth: bool = True,
+    door_closeup_prob: float = 0.0,
 ) -> RenderedSet:
     """Render ``frames_per_map`` augmented frames in each map, ``styles_per_map`` looks per map.
 
@@ -101,6 +103,9 @@ def render_set(
             ``aim_prob``); maps without corridors draw the same frames as without it.
         with_depth: keep the depth images (training does not need them: 48,000 frames
             of 160 x 120 hold 3.7 GB of depth).
+        door_closeup_prob: fraction of the frames moved to 0.1-0.9 m in front of a door,
+            facing it (:func:`segmentation.render.approach_doors`, after the other two);
+            0 draws the same frames as before it existed.
     """
     rng = np.random.default_rng(seed)
     base = camera or Camera.kinect()
@@ -129,6 +134,7 @@ def render_set(
             style = random_style(m, rng, h, furniture=furniture)
             poses = aim_at_openings(m, sample_poses(m, rng, int(n)), rng, aim_prob)
             poses = along_corridors(m, poses, rng, along_corridor_prob)
+            poses = approach_doors(m, poses, rng, door_closeup_prob)
             for pose in poses:
                 f = render_frame(m, tuple(pose), cam, style, solid=solid)
                 rgbs.append(augment_rgb(f.rgb, rng))

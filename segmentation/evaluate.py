@@ -128,7 +128,8 @@ def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: C
         raise InputError(sidecar, "args", f"no training record to rebuild its frames from ({exc})") from None
     maps = generated_maps(TRAIN_SEED_BASE + seed * 100_000, min(count, int(run.get("buildings", count))))
     heights = tuple(run.get("height_range", (0.85, 1.2)))  # runs before the option: the default
-    fit = render_set(maps, frames, seed=seed, camera=camera, height_range=heights)
+    closeups = float(run.get("door_closeups", 0.0))
+    fit = render_set(maps, frames, seed=seed, camera=camera, height_range=heights, door_closeup_prob=closeups)
     pred = label_frames(model, fit.rgb, camera, torch.device("cpu"), flip=flip)
     return {"seed": seed, **scores(fit.labels, pred, camera)}
 

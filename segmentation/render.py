@@ -745,6 +745,48 @@ def along_corridors(
     return poses
 
 
+def approach_doors(
+    semantic_map: SemanticMap,
+    poses: np.ndarray,
+    rng: np.random.Generator,
+    prob: float,
+    max_distance_m: float = 0.9,
+) -> np.ndarray:
+    """Move a fraction ``prob`` of the poses to just in front of a door, facing it.
+
+    A robot about to drive through a doorway sees the door panel fill the frame, with no
+    frame, floor or ceiling in view (doors are closed panels in these renders), a view
+    that :func:`sample_poses` (0.35 m clearance) and :func:`aim_at_openings` (over 0.6 m)
+    never give. The camera goes to a free cell 0.1-``max_distance_m`` metres from a
+    random door cell, in a random direction, and looks back at that cell with +-0.3 rad
+    of jitter (20 tries per pose; a pose with no free spot found stays as it was). Maps
+    without doors, or ``prob`` <= 0, come back unchanged and draw nothing from ``rng``.
+    Returns a new f64[n, 3].
+    """
+    poses = np.array(poses, np.float64)
+    if prob <= 0.0:
+        return poses
+    m = semantic_map
+    rows, cols = np.nonzero(canonical_lut(m)[m.labels] == DOOR)
+    if rows.size == 0:
+        return poses
+    free = free_space(m, 0.0)
+    door_x, door_y = m.pixel_to_world(rows, cols)
+    for i in range(poses.shape[0]):
+        if rng.random() >= prob:
+            continue
+        for _ in range(20):
+            k = int(rng.integers(rows.size))
+            a = rng.uniform(-math.pi, math.pi)
+            d = rng.uniform(0.1, max_distance_m)
+            x, y = door_x[k] + d * math.cos(a), door_y[k] + d * math.sin(a)
+            r, c = m.world_to_pixel(np.array([x]), np.array([y]))
+            if 0 <= r[0] < m.height and 0 <= c[0] < m.width and free[r[0], c[0]]:
+                poses[i] = (x, y, a + math.pi + rng.uniform(-0.3, 0.3))
+                break
+    return poses
+
+
 # ----------------------------------------------------------------------------- sequences on disk
 
 

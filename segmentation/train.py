@@ -183,10 +183,19 @@ def main(argv: list[str] | None = None) -> None:
         "run cut by the time cap still ends annealed; --steps is then only an upper bound",
     )
     ap.add_argument(
+        "--door-closeups",
+        type=float,
+        default=0.0,
+        help="share of the training frames taken 0.1-0.9 m in front of a door, facing it "
+        "(render.approach_doors; validation frames never are)",
+    )
+    ap.add_argument(
         "--device", default=None, help="torch device (default: CUDA when torch sees a GPU, else CPU)"
     )
     args = ap.parse_args(argv)
 
+    if not 0.0 <= args.door_closeups <= 1.0:
+        ap.error(f"--door-closeups {args.door_closeups}: expected a share in [0, 1]")
     lo, hi = args.height_range
     if not MIN_CAMERA_HEIGHT_M <= lo <= hi <= MAX_CAMERA_HEIGHT_M:
         ap.error(
@@ -213,6 +222,7 @@ def main(argv: list[str] | None = None) -> None:
         progress=True,
         along_corridor_prob=args.along_corridor,
         with_depth=False,
+        door_closeup_prob=args.door_closeups,
     )
     val_maps = generated_maps(EVAL_SEED_BASE + 500_000, args.val_buildings)
     if args.corridor_buildings:

@@ -541,7 +541,7 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path, monkeypatch
     assert json.loads(wide.with_suffix(".json").read_text())["args"]["bf16"] is True
     again = tmp_path / "again.pt"  # no --base, --depth or --column-context: the warm start's shape
     short = ["--steps", "1", "--batch", "2", "--log-every", "1"]
-    heights = ["--height-range", "0.5", "0.7"]
+    heights = ["--height-range", "0.5", "0.7", "--door-closeups", "0.5"]
     train.main(["--out", str(again), *data, "--init", str(wide), "--device", "cpu", *short, *heights])
     config = load_model(again).config
     assert (config.base, config.depth, config.column_context) == (12, 2, True)
@@ -564,6 +564,7 @@ def test_train_runs_a_few_steps_and_saves_loadable_weights(tmp_path, monkeypatch
     monkeypatch.setattr(evaluate, "render_set", lambda *a, **k: rendered.append(k) or render_set(*a, **k))
     evaluate.main([*args, "--weights", str(again), "--train-fit", "1"])
     assert rendered[-1]["height_range"] == (0.5, 0.7) and rendered[0]["height_range"] == (1.0, 1.0)
+    assert rendered[-1]["door_closeup_prob"] == 0.5 and rendered[0].get("door_closeup_prob", 0.0) == 0.0
     sidecar = out.with_suffix(".json")
     sidecar.write_text(json.dumps({"config": json.loads(sidecar.read_text())["config"]}))
     with pytest.raises(InputError, match="no training record"):

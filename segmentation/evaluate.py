@@ -6,12 +6,14 @@ Test buildings: ``--generated`` buildings from ``EVAL_SEED_BASE`` (the training 
 uses other seeds) and every real floorplan in ``shared/data/floorplans`` (CubiCasa5k,
 R2V, ZInD conversions; never used in training); these two make the ``all`` set. Apart
 from it, ``--corridor`` office wings from ``CORRIDOR_EVAL_SEED_BASE``, half of their
-frames looking along a corridor (the views of a robot driving through an office).
-Each is rendered with a fresh random appearance, camera at 1.0 m, half the frames
-aimed at a door or window (as in training). Prints per-class IoU, the mean IoU over
+frames looking along a corridor (the views of a robot driving through an office), and
+``--door-closeups`` frames per generated test building taken just in front of a door
+(a robot about to drive through it; the door fills most of the frame). Each is
+rendered with a fresh random appearance, camera at 1.0 m, half the frames aimed at a
+door or window (as in training). Prints per-class IoU, the mean IoU over
 wall/door/window, pixel accuracy and the scanline label accuracy (band vote, see
 :mod:`segmentation.scanline`), for the generated and the real buildings separately and
-together, and for the corridor buildings, as JSON. Each frame is labelled as ``sedar
+together, and for the two sets apart, as JSON. Each frame is labelled as ``sedar
 segment`` labels it: the network's output averaged with that of the mirrored frame
 (``--no-flip``: once).
 
@@ -160,6 +162,14 @@ def main(argv: list[str] | None = None) -> dict:
         default=12,
         help="unseen corridor buildings (office wings), scored apart from the other sets (0: none)",
     )
+    ap.add_argument(
+        "--door-closeups",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also score N frames per unseen generated building taken 0.1-0.9 m in front of a door, "
+        "facing it (a robot about to drive through; render.approach_doors), apart from the other sets",
+    )
     ap.add_argument("--colour-baseline", action="store_true", help="also score a colour-only classifier")
     ap.add_argument(
         "--train-fit",
@@ -220,7 +230,9 @@ def main(argv: list[str] | None = None) -> dict:
         height_range=heights,
     )
     reals = real_maps()
-    real = render_set(reals, args.real_frames, EVAL_SEED + 1, camera, height_range=heights) if reals else None
+    real = None
+    if reals and args.real_frames > 0:
+        real = render_set(reals, args.real_frames, EVAL_SEED + 1, camera, height_range=heights)
     corridor = None
     if args.corridor > 0:
         corridor = render_set(
@@ -230,6 +242,16 @@ def main(argv: list[str] | None = None) -> dict:
             camera,
             height_range=heights,
             along_corridor_prob=0.5,
+        )
+    closeups = None
+    if args.door_closeups > 0:
+        closeups = render_set(
+            generated_maps(EVAL_SEED_BASE, args.generated),
+            args.door_closeups,
+            EVAL_SEED + 4,
+            camera,
+            height_range=heights,
+            door_closeup_prob=1.0,
         )
     t1 = time.time()
     cpu = torch.device("cpu")
@@ -265,6 +287,12 @@ def main(argv: list[str] | None = None) -> dict:
     if corridor is not None:  # apart: "all" stays the same frames as before corridors existed
         pred_corridor, _ = label(corridor.rgb)
         result["corridor"] = scores(corridor.labels, pred_corridor, camera)
+    if closeups is not None:
+        pred_close, probs_close = label(closeups.rgb)
+        result["door_closeups"] = scores(closeups.labels, pred_close, camera)
+        result["door_closeups"]["scanline_selective"] = selective_scanline_accuracy(
+            closeups.labels, pred_close, probs_close, camera, CONFIDENCE_STEPS
+        )
     if args.train_fit > 0:
         result["training_frames"] = train_fit(model, args.weights, args.train_fit, camera, args.flip)
     result["inference_ms_per_frame_batch32"] = round(1000 * t_inf / n_frames, 2)

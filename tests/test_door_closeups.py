@@ -56,3 +56,16 @@ def test_no_closeups_draw_nothing(prob):
     a = render_set([("b", m)], 2, seed=4)
     b = render_set([("b", m)], 2, seed=4, door_closeup_prob=0.0)
     assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.labels, b.labels)
+
+
+def test_evaluate_scores_door_closeups_apart():
+    from segmentation import evaluate
+
+    args = ["--generated", "1", "--frames", "1", "--real-frames", "0", "--corridor", "0", "--threads", "1"]
+    result = evaluate.main([*args, "--door-closeups", "2"])
+    assert "real" not in result and "all" not in result  # --real-frames 0: no real set
+    close = result["door_closeups"]
+    assert close["frames"] == 2 and result["generated"]["frames"] == 1
+    assert 0.0 <= close["scanline_accuracy"] <= 1.0
+    kept = [row["kept"] for row in close["scanline_selective"]]
+    assert kept == sorted(kept, reverse=True)  # a higher bar keeps fewer columns

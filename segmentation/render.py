@@ -754,9 +754,9 @@ def approach_doors(
 ) -> np.ndarray:
     """Move a fraction ``prob`` of the poses to just in front of a door, facing it.
 
-    A robot about to drive through a doorway sees the door panel fill the frame, with no
-    frame, floor or ceiling in view (doors are closed panels in these renders), a view
-    that :func:`sample_poses` (0.35 m clearance) and :func:`aim_at_openings` (over 0.6 m)
+    A robot about to drive through a doorway sees the door panel fill most of the frame,
+    often with no door frame, floor or ceiling in view (doors are closed panels in these
+    renders), a view that :func:`sample_poses` (0.35 m clearance) and :func:`aim_at_openings` (over 0.6 m)
     never give. The camera goes to a free cell 0.1-``max_distance_m`` metres from a
     random door cell, in a random direction, and looks back at that cell with +-0.3 rad
     of jitter (20 tries per pose; a pose with no free spot found stays as it was). Maps

@@ -310,3 +310,22 @@ def test_ray_executor_gives_the_local_rows(workdir: Path, local_rows: list[dict[
     for cid, r in rows.items():
         assert_same_metrics(r, reference[cid])
     assert len(list((workdir / "ray" / "estimates").glob("*.tum"))) == 4
+
+
+def test_a_rays_sweep_batches_and_equals_one_by_one_runs(workdir: Path) -> None:
+    """``rays`` with ``ray_doors: learn`` (the default) in one vmapped program: the door
+    model's conditional has a batched predicate there, which once made the sweep fail
+    (a custom batching rule met a batched integer table it closed over)."""
+    spec = parse_spec({**SPEC, "name": "rays", "modes": ["rays"], "seeds": 1}, "s", workdir)
+    cells = plan_cells(spec)
+    assert len(group_cells(cells)) == 1 and len(cells) == 2
+    rows = _by_id(read_results(run_sweep(spec, workdir / "rays", progress=False)))
+    seq = curved_run()
+    loc = Localiser.for_sequence(seq, "rays", cells[0].settings, fixed_particles=True)
+    assert loc.config.ray_doors == "learn"
+    for cell in cells:
+        params = loc.with_params(ghost_factor=cell.settings.ghost_factor)
+        single = loc.run_sequence(jax.random.key(cell.seed), seq, init="room", params=params)
+        est = np.loadtxt(workdir / "rays" / "estimates" / f"{cell.cell_id}.tum")
+        np.testing.assert_allclose(est[:, 1:3], single.poses[:, :2], atol=2e-3)
+        assert int(rows[cell.cell_id]["updates"]) == int(single.info["updated"].sum())

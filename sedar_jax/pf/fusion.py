@@ -24,11 +24,34 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from jax import Array, custom_batching
+from jax.extend import core as jax_core
 
 
 def on_cpu() -> bool:
     """Whether the default backend (the one jit compiles for) is XLA CPU."""
     return jax.default_backend() == "cpu"
+
+
+def _closure_convert_all(fn: Callable[..., Any], *args: Array) -> tuple[Callable[..., Any], list[Any]]:
+    """``(converted, consts)`` with ``converted(*args, *consts) == fn(*args)``: every value
+    ``fn`` closes over hoisted into ``consts``.
+
+    ``jax.closure_convert`` hoists only floating-point tracers. An integer table (the
+    first-hit table) or a NumPy constant stays closed over, and a ``custom_vmap``
+    function may not close over a batched value: under ``jax.vmap`` a conditional with
+    a batched predicate batches all of its operands, constants included (a ``rays``
+    sweep with ``ray_doors: learn`` failed so).
+    """
+    closed, out_shape = jax.make_jaxpr(fn, return_shape=True)(*args)
+    out_tree = jax.tree.structure(out_shape)
+    num_args = len(jax.tree.leaves(args))
+
+    def converted(*operands: Any) -> Any:
+        flat_args = jax.tree.leaves(operands[:num_args])
+        jaxpr = jax_core.ClosedJaxpr(closed.jaxpr, list(operands[num_args:]))
+        return jax.tree.unflatten(out_tree, jax_core.jaxpr_as_fun(jaxpr)(*flat_args))
+
+    return converted, list(closed.consts)
 
 
 def computed_apart(fn: Callable[..., Any], *args: Array) -> Any:
@@ -48,8 +71,8 @@ def computed_apart(fn: Callable[..., Any], *args: Array) -> Any:
     if not on_cpu():
         return fn(*args)
     # The batching rule needs every input explicit: values ``fn`` closes over (traced
-    # fields, params, the scan) become trailing operands.
-    converted, closed_over = jax.closure_convert(fn, *args)
+    # fields, params, the scan, constants) become trailing operands.
+    converted, closed_over = _closure_convert_all(fn, *args)
 
     @custom_batching.custom_vmap
     def apart(*operands: Array) -> Any:

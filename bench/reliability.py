@@ -83,7 +83,7 @@ class Runner:
             self._cache[key] = Localiser.for_sequence(seq, mode, settings, fixed_particles=True)
         loc = self._cache[key]
         params = jax.device_put(
-            make_params(settings, loc.report.class_names, float(seq.range_max), seq.sensor_offset)
+            make_params(settings, loc.report.class_names, float(seq.range_max), seq.sensor_offset, mode)
         )
         result = loc.run_sequence(jax.random.key(seed), seq, init="room", params=params)
         return position_error(result.poses, seq.groundtruth), result.info

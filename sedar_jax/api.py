@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sedar_jax.config import FilterConfig, FilterParams, Settings, make_config, make_params
+from sedar_jax.config import FilterConfig, FilterParams, Settings, for_mode, make_config, make_params
 from sedar_jax.errors import InputError
 from sedar_jax.fields import FieldsReport, MapFields, build_fields
 from sedar_jax.io.maps import SemanticMap
@@ -126,7 +126,7 @@ class Localiser:
         fixed_particles: bool = False,
         init_region: np.ndarray | None = None,
     ) -> None:
-        self.settings = settings or Settings()
+        self.settings = for_mode(settings or Settings(), mode)
         self.map = semantic_map
         if mode == "rays" and self.settings.ray_method == "lut":
             size_mb = table_megabytes(semantic_map.height, semantic_map.width, self.settings.ray_lut_bins)
@@ -148,7 +148,7 @@ class Localiser:
         if self.config.mode == "rays" and self.config.ray_doors != "closed":
             self.fields = attach_door_table(self.fields, self.settings.ray_lut_bins)
         self.params: FilterParams = jax.device_put(
-            make_params(self.settings, self.report.class_names, float(range_max), sensor_offset)
+            make_params(self.settings, self.report.class_names, float(range_max), sensor_offset, mode)
         )
         self.bearing = np.asarray(bearing, np.float32)
         self._step = jax.jit(build_step(self.config, self.bearing))

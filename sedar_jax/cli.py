@@ -209,7 +209,7 @@ def localise(
         "init_pose": list(init_pose) if init_pose else None,
         "seed": seed,
         "particles": {"min": lo, "max": hi, "kld": not fixed},
-        "settings": settings_to_dict(settings),
+        "settings": settings_to_dict(loc.settings),  # with the mode's values filled in
         "fields": {
             "classes": list(loc.report.class_names),
             "priors": list(loc.report.priors),

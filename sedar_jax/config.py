@@ -40,6 +40,15 @@ RAY_METHODS = ("march", "directional", "lut")
 RAY_DOOR_MODELS = ("closed", "open", "either", "learn")
 #: Which beams' range terms see door cells as obstacles (see :func:`sedar_jax.pf.sensors.beam_tables`).
 RANGE_DOOR_MODELS = ("free", "labelled", "shut")
+#: ``scan_outlier_share`` of each mode where the settings leave it to the mode (-1, the
+#: default); modes not named keep the paper's update (0). ``rays`` has only its labels,
+#: and a segmenter misreads whole surfaces. On the 12 real floorplans
+#: (``bench/floorplans.py``, 5 seeds, room-level starts) 0.5 ended 52/60 runs within
+#: 1 m with a segmenter's label errors where 0 ended 29/60, and 60/60 against 58/60 with
+#: the simulator's labels; from global starts 19/24 against 15/24 and 24/24 both. The
+#: range modes converged later from global starts with it (docs/RELIABILITY.md
+#: section 8).
+MODE_SCAN_OUTLIER_SHARE = {"rays": 0.5}
 
 #: nav2 AMCL parameters that exist there but have no meaning here (warned, then ignored).
 NAV2_IGNORED = frozenset(
@@ -128,9 +137,10 @@ class Settings:
     # The chance that a whole scan is an outlier (the segmenter failed on that frame:
     # a door seen from too close to show its frame, a wall texture it has never seen)
     # and says nothing about the pose. One update then lowers no particle's weight by
-    # more than a factor share against the best particle's (0 = off; docs/RELIABILITY.md
+    # more than a factor share against the best particle's (0 = off, the paper's
+    # update; -1 = the mode's share, MODE_SCAN_OUTLIER_SHARE; docs/RELIABILITY.md
     # section 8).
-    scan_outlier_share: float = 0.0
+    scan_outlier_share: float = -1.0
     ray_max_steps: int = 64
     # Rays longer than this (m) score as a miss; <= 0 means no limit (the map's edge).
     # A cap cuts the likelihood off sharply at a distance the scan knows nothing about:
@@ -204,8 +214,9 @@ _UNIT_INTERVAL = {
     "resample_ess_ratio",
     "localised_min_weight",
 }
-# [0, 1): at 1 a scan would never say anything.
+# [0, 1): at 1 a scan would never say anything; or -1, the mode's value.
 _BELOW_ONE = {"scan_outlier_share"}
+_MODE_DEFAULT = -1.0
 _POSITIVE_INT = {
     "max_beams",
     "min_particles",
@@ -287,8 +298,8 @@ def _check_value(source: str, name: str, value: Any) -> Any:
             raise InputError(source, name, f"must be >= 0, got {value}")
         if name in _UNIT_INTERVAL and not 0.0 <= value <= 1.0:
             raise InputError(source, name, f"must be in [0, 1], got {value}")
-        if name in _BELOW_ONE and not 0.0 <= value < 1.0:
-            raise InputError(source, name, f"must be in [0, 1), got {value}")
+        if name in _BELOW_ONE and not (0.0 <= value < 1.0 or value == _MODE_DEFAULT):
+            raise InputError(source, name, f"must be in [0, 1), or -1 for the mode's default; got {value}")
         return value
     if isinstance(default, str):
         choices = _CHOICES[name]
@@ -621,11 +632,25 @@ def confusion_matrix(confusion: dict[str, dict[str, float]], class_names: tuple[
     return matrix
 
 
+def scan_outlier_share_for(settings: Settings, mode: str | None) -> float:
+    """The scan outlier share a run in ``mode`` uses: the setting, or where it is -1
+    the mode's (:data:`MODE_SCAN_OUTLIER_SHARE`; 0 for ``mode`` None)."""
+    if settings.scan_outlier_share >= 0:
+        return settings.scan_outlier_share
+    return MODE_SCAN_OUTLIER_SHARE.get(mode or "", 0.0)
+
+
+def for_mode(settings: Settings, mode: str) -> Settings:
+    """``settings`` with the values they leave to the mode filled in (what a run uses)."""
+    return dataclasses.replace(settings, scan_outlier_share=scan_outlier_share_for(settings, mode))
+
+
 def make_params(
     settings: Settings,
     class_names: tuple[str, ...],
     range_max: float,
     sensor_offset: np.ndarray | None = None,
+    mode: str | None = None,
 ) -> FilterParams:
     """The traced half of ``settings``, as float32 numpy arrays.
 
@@ -635,6 +660,8 @@ def make_params(
         range_max: the sequence's sensor range limit (m); ``laser_max_range`` > 0
             overrides it, as in nav2.
         sensor_offset: x, y, theta of the sensor in the base frame (default zeros).
+        mode: the sensor mode, for the values the settings leave to it
+            (:func:`scan_outlier_share_for`).
     """
     unknown = sorted(set(settings.sigma_label) - set(class_names))
     if unknown:
@@ -664,7 +691,7 @@ def make_params(
         ghost_factor=f32(settings.ghost_factor),
         likelihood_exponent=f32(settings.likelihood_exponent),
         tempering_min_ess=f32(settings.tempering_min_ess),
-        scan_outlier_share=f32(settings.scan_outlier_share),
+        scan_outlier_share=f32(scan_outlier_share_for(settings, mode)),
         update_min_d=f32(settings.update_min_d),
         update_min_a=f32(settings.update_min_a),
         pf_err=f32(settings.pf_err),

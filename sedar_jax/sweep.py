@@ -301,7 +301,7 @@ def _parse_particles(source: str, value: Any) -> tuple[int, int]:
 
 def _cell_settings(spec: SweepSpec, combo: dict[str, Any], mode: str, init: str) -> tuple[Settings, str, str]:
     """Settings, mode and init of one cell (grid axes may override mode and init)."""
-    from sedar_jax.config import settings_from_mapping
+    from sedar_jax.config import for_mode, settings_from_mapping
 
     mode = str(combo.get("mode", mode))
     init = str(combo.get("init", init))
@@ -323,7 +323,7 @@ def _cell_settings(spec: SweepSpec, combo: dict[str, Any], mode: str, init: str)
             mapping[key] = value
     if sigma_label != spec.base.sigma_label:
         mapping["sigma_label"] = sigma_label
-    return settings_from_mapping(mapping, f"{spec.source}: grid", spec.base), mode, init
+    return for_mode(settings_from_mapping(mapping, f"{spec.source}: grid", spec.base), mode), mode, init
 
 
 @dataclass(frozen=True)

@@ -68,7 +68,8 @@ def run_all(sequences: list[Sequence], mode: str, **recovery: float) -> list[tup
     loc = Localiser.for_sequence(sequences[0], mode, base, fixed_particles=True)
     out = []
     for seed, seq in zip(SEEDS, sequences, strict=True):
-        params = jax.device_put(make_params(base, loc.report.class_names, seq.range_max, seq.sensor_offset))
+        params = make_params(base, loc.report.class_names, seq.range_max, seq.sensor_offset, mode)
+        params = jax.device_put(params)
         result = loc.run_sequence(jax.random.key(seed), seq, init="room", params=params)
         assert np.all(np.isfinite(result.poses))
         error = np.hypot(*(result.poses[:, :2] - seq.groundtruth[:, :2]).T)

@@ -1,5 +1,6 @@
 """``scan_outlier_share``: one scan that contradicts the truth cannot wipe out the
-particles at the truth, and share 0 (the default) is the paper's update unchanged."""
+particles at the truth, share 0 (the range modes' default) is the paper's update
+unchanged, and ``rays`` uses its own share unless the settings name one."""
 
 from __future__ import annotations
 
@@ -9,7 +10,13 @@ import pytest
 import tiny_maps
 
 from sedar_jax.api import Localiser
-from sedar_jax.config import Settings
+from sedar_jax.config import (
+    MODE_SCAN_OUTLIER_SHARE,
+    MODES,
+    Settings,
+    scan_outlier_share_for,
+    settings_from_mapping,
+)
 from sedar_jax.sim.sensor import SedarCamera, make_world, simulate_scans
 
 N, K = 400, 32
@@ -75,3 +82,24 @@ def test_share_zero_is_the_default_update_bit_for_bit(setup) -> None:
     np.testing.assert_array_equal(np.asarray(default.log_weight), np.asarray(explicit.log_weight))
     mixed, _ = loc.step(*args, loc.with_params(scan_outlier_share=0.3))
     assert not np.array_equal(np.asarray(mixed.pose), np.asarray(default.pose))
+
+
+def test_the_mode_chooses_the_share_unless_the_settings_do() -> None:
+    assert MODE_SCAN_OUTLIER_SHARE == {"rays": 0.5}  # what README and config.py document
+    for mode in MODES:
+        assert scan_outlier_share_for(Settings(), mode) == (0.5 if mode == "rays" else 0.0)
+        assert scan_outlier_share_for(Settings(scan_outlier_share=0.0), mode) == 0.0
+        assert scan_outlier_share_for(Settings(scan_outlier_share=0.2), mode) == 0.2
+    # a config file may ask for the mode's share by name (-1); other negatives fail
+    # (tests/test_validation.py)
+    assert settings_from_mapping({"scan_outlier_share": -1}, "test.yaml").scan_outlier_share == -1.0
+
+
+def test_a_rays_localiser_runs_with_the_rays_share() -> None:
+    room = tiny_maps.box_room()
+    bearings = SedarCamera(num_columns=K).bearings()
+    rays = Localiser(room, "rays", bearings, 4.5, SETTINGS, fixed_particles=True)
+    assert float(rays.params.scan_outlier_share) == pytest.approx(0.5)
+    assert rays.settings.scan_outlier_share == 0.5  # the effective settings a run records
+    off = Localiser(room, "rays", bearings, 4.5, Settings(scan_outlier_share=0.0), fixed_particles=True)
+    assert float(off.params.scan_outlier_share) == 0.0

@@ -45,9 +45,10 @@ RANGE_DOOR_MODELS = ("free", "labelled", "shut")
 #: and a segmenter misreads whole surfaces. On the 12 real floorplans
 #: (``bench/floorplans.py``, 5 seeds, room-level starts) 0.5 ended 52/60 runs within
 #: 1 m with a segmenter's label errors where 0 ended 29/60, and 60/60 against 58/60 with
-#: the simulator's labels; from global starts 19/24 against 15/24 and 24/24 both. The
-#: range modes converged later from global starts with it (docs/RELIABILITY.md
-#: section 8).
+#: the simulator's labels; from global starts 19/24 against 15/24 (segmenter's errors)
+#: and 24/24 both (simulator's). With it, range-combined leaned less on its labels in a
+#: building of look-alike rooms: later global convergence, a shuffled-labels control
+#: that converged, lost tracking before a kidnapping (docs/RELIABILITY.md section 8).
 MODE_SCAN_OUTLIER_SHARE = {"rays": 0.5}
 
 #: nav2 AMCL parameters that exist there but have no meaning here (warned, then ignored).

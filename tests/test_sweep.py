@@ -162,6 +162,19 @@ def test_a_label_confusion_axis_batches_the_matrix(workdir: Path) -> None:
     np.testing.assert_allclose(totals, [2.9, 2.9, 3.0, 3.0], rtol=1e-6)
 
 
+def assert_lanes_are_single_runs(
+    cells: list, seq: Sequence, loc: Localiser, rows: dict[str, dict[str, str]], out: Path
+) -> None:
+    """Each cell's saved estimate and update count are those of the Localiser's own
+    room-level run for the cell's seed and ghost factor."""
+    for cell in cells:
+        params = loc.with_params(ghost_factor=cell.settings.ghost_factor)
+        single = loc.run_sequence(jax.random.key(cell.seed), seq, init="room", params=params)
+        est = np.loadtxt(out / "estimates" / f"{cell.cell_id}.tum")
+        np.testing.assert_allclose(est[:, 1:3], single.poses[:, :2], atol=2e-3)
+        assert int(rows[cell.cell_id]["updates"]) == int(single.info["updated"].sum())
+
+
 def test_batched_cells_equal_one_by_one_runs(workdir: Path, local_rows: list[dict[str, str]]) -> None:
     """Each lane of the vmapped program is the Localiser's own run for that seed."""
     spec = load_spec(workdir / "tiny.yaml")
@@ -170,12 +183,7 @@ def test_batched_cells_equal_one_by_one_runs(workdir: Path, local_rows: list[dic
     loc = Localiser.for_sequence(seq, "range-label", cells[0].settings, fixed_particles=True)
     rows = _by_id(local_rows)
     assert set(rows) == {c.cell_id for c in cells}
-    for cell in cells:
-        params = loc.with_params(ghost_factor=cell.settings.ghost_factor)
-        single = loc.run_sequence(jax.random.key(cell.seed), seq, init="room", params=params)
-        est = np.loadtxt(workdir / "local" / "estimates" / f"{cell.cell_id}.tum")
-        np.testing.assert_allclose(est[:, 1:3], single.poses[:, :2], atol=2e-3)
-        assert int(rows[cell.cell_id]["updates"]) == int(single.info["updated"].sum())
+    assert_lanes_are_single_runs(cells, seq, loc, rows, workdir / "local")
     # Different seeds and ghost factors give different runs (the axes really vary).
     assert len({r["unaligned_rmse"] for r in local_rows}) == len(local_rows)
 
@@ -323,9 +331,4 @@ def test_a_rays_sweep_batches_and_equals_one_by_one_runs(workdir: Path) -> None:
     seq = curved_run()
     loc = Localiser.for_sequence(seq, "rays", cells[0].settings, fixed_particles=True)
     assert loc.config.ray_doors == "learn"
-    for cell in cells:
-        params = loc.with_params(ghost_factor=cell.settings.ghost_factor)
-        single = loc.run_sequence(jax.random.key(cell.seed), seq, init="room", params=params)
-        est = np.loadtxt(workdir / "rays" / "estimates" / f"{cell.cell_id}.tum")
-        np.testing.assert_allclose(est[:, 1:3], single.poses[:, :2], atol=2e-3)
-        assert int(rows[cell.cell_id]["updates"]) == int(single.info["updated"].sum())
+    assert_lanes_are_single_runs(cells, seq, loc, rows, workdir / "rays")

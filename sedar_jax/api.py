@@ -289,9 +289,11 @@ class Localiser:
             part = jax.tree.map(lambda a, s=start: a[s : s + chunk], padded)
             state, infos = self._run(keys[start : start + chunk], state, part, self.fields, params)
             pieces.append(infos)
-            if progress is not None:
-                # dispatch is asynchronous: without this the bar reaches 100 % at once
+            if progress is not None or on_chunk is not None:
+                # dispatch is asynchronous: without this the bar reaches 100 % at once,
+                # and on_chunk would see a state still being computed
                 jax.block_until_ready(state)
+            if progress is not None:
                 progress.advance(min(chunk, num_frames - start))
             if on_chunk is not None:
                 on_chunk(min(start + chunk, num_frames), state)
@@ -335,7 +337,7 @@ class Localiser:
         state = self.initial_state(k_init, init, init_pose, sequence.groundtruth)
         frames = self.frames(sequence.odom, sequence.label, sequence.range)
         if on_chunk is not None:
-            on_chunk(0, state)
+            on_chunk(0, jax.block_until_ready(state))  # initialisation is dispatched asynchronously
         final, infos = self.run(
             k_run, state, frames, params, chunk=chunk, progress=progress, on_chunk=on_chunk
         )

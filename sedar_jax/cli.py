@@ -220,12 +220,13 @@ def localise(
     }
     atomic_write_text(f"{stem}.config.yaml", yaml.safe_dump(effective, sort_keys=False))
     info = result.info
-    doors_not_shut = None
+    doors_not_shut = doors_open = None
     if learns_doors:
-        from sedar_jax.pf.ray_doors import DOOR_SEEN_SHUT, door_shares, shut_share
+        from sedar_jax.pf.ray_doors import DOOR_SEEN_OPEN, DOOR_SEEN_SHUT, door_shares, shut_share
 
-        shares = shut_share(door_shares(result.final_state.door_counts), loc.fields, loc.params)
-        doors_not_shut = int(np.sum(np.asarray(shares) < DOOR_SEEN_SHUT))
+        shares = np.asarray(shut_share(door_shares(result.final_state.door_counts), loc.fields, loc.params))
+        doors_not_shut = int(np.sum(shares < DOOR_SEEN_SHUT))
+        doors_open = int(np.sum(shares < DOOR_SEEN_OPEN))
     return {
         "frames": int(seq.num_frames),
         "updates": int(info["updated"].sum()),
@@ -236,8 +237,10 @@ def localise(
         "stamp_gaps": int(stamp_gaps(seq.stamp).sum()),
         "localised_at_end": bool(info["localised"][-1]),
         "door_seen_at_end": float(info["door_seen"][-1]) if learns_doors else None,
-        # doors that ray_doors "learn" no longer takes for shut (it reads beyond them)
+        # doors that ray_doors "learn" no longer takes for shut (it reads beyond them):
+        # those it takes for open, plus the undecided ones it scores either way
         "doors_not_shut_at_end": doors_not_shut,
+        "doors_open_at_end": doors_open,
         "final_pose": [float(v) for v in result.poses[-1]],
         "result": result,
     }

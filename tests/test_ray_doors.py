@@ -413,3 +413,21 @@ def test_a_state_for_another_number_of_doors_is_refused() -> None:
     )
     with pytest.raises(ValueError, match="doors"):
         loc.step(jax.random.key(1), bad, np.zeros(3), seq.label[0], seq.range[0], force_update=True)
+
+
+def test_localise_summary_counts_open_and_undecided_doors_apart(tmp_path) -> None:
+    """``sedar localise``'s summary: with every door of the office shut no door ends
+    "open"; with every door open some do, and the doors not taken for shut are the
+    open ones plus the undecided ones (never fewer than the open ones)."""
+    from sedar_jax.cli import localise, main
+
+    summaries = {}
+    for flag in ([], ["--doors-open"]):
+        seq = tmp_path / ("open" if flag else "shut")
+        assert main(["simulate", "--out", str(seq), "--frames", "150", "--seed", "2", *flag]) == 0
+        summary = localise(seq, "rays", "room", seq / "est.tum", particles="500", progress=False)
+        summaries[bool(flag)] = summary
+    for summary in summaries.values():
+        assert 0 <= summary["doors_open_at_end"] <= summary["doors_not_shut_at_end"]
+    assert summaries[False]["doors_open_at_end"] == 0, summaries[False]
+    assert summaries[True]["doors_open_at_end"] >= 1, summaries[True]

@@ -341,7 +341,9 @@ def segment_sequence(
     arrays["label"] = labels
     arrays["bearing"] = bearing.astype(np.float32)
     arrays["range"] = ranges
-    if "range_max" not in arrays:
+    stored_max = float(np.asarray(arrays.get("range_max", np.nan)).reshape(-1)[0])
+    if not (0.0 < stored_max < float("inf")):
+        # absent, or a range-less writer's NaN / inf / 0: the camera's depth range now
         arrays["range_max"] = np.float32(camera.range_max)
     if floor_range_max is not None:
         arrays["range_max"] = np.float32(max(float(arrays["range_max"]), floor_range_max))

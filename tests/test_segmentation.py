@@ -758,6 +758,26 @@ def test_segment_sequence_floor_range_without_depth(tmp_path, building):
         segment_sequence(seq, progress=False, floor_range_max=-1.0)
 
 
+def test_segment_replaces_a_rangeless_writers_range_max(tmp_path, building):
+    """A sequence written without ranges may say range_max NaN (the loader allows it
+    there); once ``segment`` fills ranges from depth/ it writes the camera's depth range,
+    so the sequence still loads, and the floor-range option does not turn it into NaN."""
+    from sedar_jax.io.sequence import load_sequence
+    from segmentation.segment import segment_sequence
+
+    seq, camera = _sequence(tmp_path, building, num_frames=2)
+    arrays = dict(np.load(seq / "sequence.npz"))
+    arrays["range"] = np.full_like(arrays["range"], np.nan)
+    arrays["range_max"] = np.float32(np.nan)
+    np.savez(seq / "sequence.npz", **arrays)
+    segment_sequence(seq, progress=False, from_labels=True)
+    loaded = load_sequence(seq)
+    assert np.isfinite(loaded.range).any() and loaded.range_max == camera.range_max
+    np.savez(seq / "sequence.npz", **{**dict(np.load(seq / "sequence.npz")), "range_max": np.float32(np.nan)})
+    segment_sequence(seq, progress=False, from_labels=True, floor_range_max=8.0)
+    assert float(np.load(seq / "sequence.npz")["range_max"]) == 8.0
+
+
 def test_segment_sequence_from_labels_is_the_ground_truth_scanline(tmp_path, building):
     """``from_labels``: the labels/ images through the same scanline and floor-line code."""
     from segmentation.scanline import floor_line_range

@@ -218,6 +218,27 @@ def test_invalid_npz_names_file_and_key(tmp_path: Path, case: str) -> None:
     assert info.value.field == key, message
 
 
+@pytest.mark.parametrize("range_max", [np.nan, np.inf, 0.0])
+def test_rangeless_sequence_may_leave_range_max_undefined(tmp_path: Path, range_max: float) -> None:
+    """An RGB-only sequence (every range NaN) measures nothing against range_max, so a
+    writer's NaN, inf or 0 there reads as the documented default with a warning; the
+    same value beside real ranges stays an error (BAD_CASES)."""
+    from sedar_jax.io.sequence import RANGELESS_RANGE_MAX_M
+
+    save_sequence(make_sequence(groundtruth=False), tmp_path)
+    arrays = valid_arrays()
+    arrays["range"] = np.full_like(arrays["range"], np.nan)
+    arrays["range_max"] = np.float32(range_max)
+    write_npz(tmp_path, arrays)
+    with pytest.warns(UserWarning, match="range_max: .* in a sequence without ranges"):
+        seq = load_sequence(tmp_path)
+    assert seq.range_max == RANGELESS_RANGE_MAX_M
+    arrays["range"][0, 0] = 2.0
+    write_npz(tmp_path, arrays)
+    with pytest.raises(InputError, match="range_max: must be finite and > 0"):
+        load_sequence(tmp_path)
+
+
 def test_object_array_refused(tmp_path: Path) -> None:
     save_sequence(make_sequence(groundtruth=False), tmp_path)
     arrays = valid_arrays()

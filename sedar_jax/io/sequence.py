@@ -17,6 +17,9 @@ What ``load_sequence`` accepts beyond the letter of the spec, and what it refuse
   spec sets no range); values within 2 pi of 0 are wrapped to (-pi, pi] (pi rounded to
   float32, so a float32 writer's ``np.float32(np.pi)`` stays pi). Beyond 2 pi is an
   error: such a scan is almost surely in degrees.
+* ``range_max`` must be finite and positive, except in a sequence without a single
+  finite range (RGB only), where NaN, inf or 0 read as ``RANGELESS_RANGE_MAX_M`` with a
+  warning.
 * ``sensor_offset`` is optional (zeros when absent). Keys the spec does not name are
   ignored, so a newer writer can add some.
 * ``groundtruth.tum`` is optional; when present its stamps must equal ``stamp`` within
@@ -130,6 +133,11 @@ def _finite(source: Path, key: str, array: np.ndarray) -> None:
         raise InputError(source, key, f"non-finite value (NaN or inf) at index {first}")
 
 
+#: ``range_max`` (m) of a sequence without a single range whose own is not finite or
+#: not positive (a writer's way of saying "no range sensor"): the label range of ``sedar
+#: simulate --no-range``; ``rays`` uses it only in the uniform term of its likelihood.
+RANGELESS_RANGE_MAX_M = 10.0
+
 #: Odometry positions stored in a float dtype whose steps at the sequence's coordinates
 #: exceed this (metres) draw a warning: relative motion is read from position differences.
 COARSE_ODOM_STEP_M = 1e-3
@@ -241,7 +249,15 @@ def validate_arrays(
     if range_max.shape != ():
         raise InputError(source, "range_max", f"expected a scalar (shape ()), got shape {range_max.shape}")
     if not math.isfinite(float(range_max)) or float(range_max) <= 0:
-        raise InputError(source, "range_max", f"must be finite and > 0, got {float(range_max)!r}")
+        if np.any(np.isfinite(rng)):
+            raise InputError(source, "range_max", f"must be finite and > 0, got {float(range_max)!r}")
+        # Nothing is measured against it: only the likelihood's uniform term needs a scale.
+        warnings.warn(
+            f"{source}: range_max: {float(range_max)!r} in a sequence without ranges; "
+            f"using {RANGELESS_RANGE_MAX_M} m",
+            stacklevel=3,
+        )
+        range_max = np.float32(RANGELESS_RANGE_MAX_M)
 
     if "sensor_offset" in arrays:
         offset = _as_numeric(source, "sensor_offset", arrays["sensor_offset"], np.float32)

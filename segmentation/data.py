@@ -84,6 +84,7 @@ def render_set(
     along_corridor_prob: float = 0.0,
     with_depth: bool = True,
     door_closeup_prob: float = 0.0,
+    look_variety: float = 0.0,
 ) -> RenderedSet:
     """Render ``frames_per_map`` augmented frames in each map, ``styles_per_map`` looks per map.
 
@@ -106,6 +107,8 @@ def render_set(
         door_closeup_prob: fraction of the frames moved to 0.1-0.9 m in front of a door,
             facing it (:func:`segmentation.render.approach_doors`, after the other two);
             0 draws the same frames as before it existed.
+        look_variety: chance per style of the extra looks of
+            :func:`segmentation.render.random_style` (0 draws the same frames as before).
     """
     rng = np.random.default_rng(seed)
     base = camera or Camera.kinect()
@@ -131,7 +134,7 @@ def render_set(
                 base.range_min,
                 base.range_max,
             )
-            style = random_style(m, rng, h, furniture=furniture)
+            style = random_style(m, rng, h, furniture=furniture, look_variety=look_variety)
             poses = aim_at_openings(m, sample_poses(m, rng, int(n)), rng, aim_prob)
             poses = along_corridors(m, poses, rng, along_corridor_prob)
             poses = approach_doors(m, poses, rng, door_closeup_prob)

@@ -44,6 +44,8 @@ M_FURN0 = 10
 NUM_FURN_TEX = 3
 M_VOID = M_FURN0 + NUM_FURN_TEX
 NUM_MATERIALS = M_VOID + 1
+#: ``Style.wall_block`` of a building whose wall texture changes only at corners
+CORNERS_ONLY = 1 << 30
 
 
 def canonical_lut(semantic_map: SemanticMap) -> np.ndarray:
@@ -314,7 +316,10 @@ class Style:
         side_shade: brightness of faces of constant map y relative to those of constant x.
         falloff: light falloff coefficient, 1/m^2.
         ambient: ambient fraction of the light in [0, 1].
-        wall_block: cells per block when picking one of the two wall textures.
+        wall_block: cells per block when picking one of the two wall textures (a huge
+            block: the texture changes only with the face's orientation, at corners).
+        window_glow: 0 lights windows like the walls; > 0 makes them emissive at this
+            brightness (daylight through the glass, brighter than the room).
         boxes: furniture.
     """
 
@@ -333,6 +338,7 @@ class Style:
     ambient: float
     wall_block: int
     boxes: tuple[Box, ...] = field(default_factory=tuple)
+    window_glow: float = 0.0
 
 
 def free_space(semantic_map: SemanticMap, clearance_m: float) -> np.ndarray:
@@ -418,8 +424,15 @@ def random_style(
     camera_h: float = 1.0,
     furniture: bool = True,
     outdoor_windows: float = 0.5,
+    look_variety: float = 0.0,
 ) -> Style:
     """Draw one building's heights, textures, lighting and furniture.
+
+    ``look_variety`` is the chance of a building drawn with the looks of session 18 (a
+    training option; 0, the default and what evaluation renders, draws exactly the
+    styles of before): windows glowing with daylight, wall textures that change only at
+    corners, and four doors in ten without a frame, so that a door close-up must be told
+    from the wall by its own panel.
 
     ``outdoor_windows`` is the chance that the building's windows show a view outside
     (:func:`make_outdoor_texture`) rather than a texture from the common generator; the
@@ -452,7 +465,7 @@ def random_style(
     door_h = float(rng.uniform(max(1.9, camera_h + 0.5), min(2.3, ceiling_h - 0.1)))
     sill_h = float(rng.uniform(min(0.3, camera_h - 0.2), max(0.35, camera_h - 0.15)))
     window_top = float(rng.uniform(max(camera_h + 0.4, 1.8), max(camera_h + 0.45, ceiling_h - 0.05)))
-    return Style(
+    style = Style(
         ceiling_h=ceiling_h,
         door_h=door_h,
         sill_h=sill_h,
@@ -469,6 +482,50 @@ def random_style(
         wall_block=int(rng.integers(20, 120)),
         boxes=random_boxes(semantic_map, rng, camera_h) if furniture else (),
     )
+    # drawn after everything else, and only when asked, so the default stream is unchanged
+    if look_variety > 0 and rng.random() < look_variety:
+        if rng.random() < 0.5:
+            textures = _everyday_textures(textures, rng)
+        style = replace(
+            style,
+            textures=textures,
+            window_glow=float(rng.uniform(1.1, 2.0)),
+            wall_block=CORNERS_ONLY,
+            frame_w=style.frame_w if rng.random() < 0.6 else 0.0,
+        )
+    return style
+
+
+def _paint(rng: np.random.Generator, value: tuple[float, float], saturation: float) -> np.ndarray:
+    """f32[S, S, 3]: a painted surface, one colour with faint roller noise."""
+    hsv = np.array([[[rng.uniform(0, 180), rng.uniform(0, saturation) * 255, rng.uniform(*value) * 255]]])
+    colour = cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2RGB)[0, 0].astype(np.float32) / 255.0
+    coarse = rng.random((8, 8)).astype(np.float32)
+    noise = cv2.resize(coarse, (TEX_SIZE, TEX_SIZE), interpolation=cv2.INTER_CUBIC)
+    tex = colour[None, None] * (1.0 + rng.uniform(0.0, 0.08) * (noise[..., None] - 0.5))
+    return np.clip(tex, 0, 1).astype(np.float32)
+
+
+def _everyday_textures(textures: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The looks of an ordinary building, where appearance goes with the class: pale
+    painted walls, wooden or painted doors, windows onto the outside."""
+    textures = textures.copy()
+    textures[M_WALL0] = _paint(rng, (0.6, 0.95), 0.15)
+    textures[M_WALL1] = textures[M_WALL0] if rng.random() < 0.6 else _paint(rng, (0.5, 0.95), 0.3)
+    if rng.random() < 0.6:  # wood: a patterned texture's grain in a brown of some shade
+        door = make_texture(rng)
+        for _ in range(8):  # a pattern, not a plain colour
+            if door.std() > 0.02:
+                break
+            door = make_texture(rng)
+        brown = np.array([0.55, 0.36, 0.2], np.float32) * rng.uniform(0.5, 1.3)
+        textures[M_DOOR] = np.clip(door.mean(-1, keepdims=True) / max(door.mean(), 1e-3) * brown, 0, 1)
+    else:
+        textures[M_DOOR] = _paint(rng, (0.2, 0.9), 0.6)
+    textures[M_WINDOW] = make_outdoor_texture(rng)
+    for frame_slot, inner in ((M_DFRAME, M_DOOR), (M_WFRAME, M_WINDOW)):
+        textures[frame_slot] = _contrasting(textures[frame_slot], textures[M_WALL0], textures[inner], rng)
+    return textures
 
 
 # ----------------------------------------------------------------------------- rendering
@@ -641,7 +698,10 @@ def render_frame(
     ti = np.floor(-tex_t / sc * S).astype(np.int64) % S
     colour = style.textures[mat, ti, si]
     light = style.ambient + (1 - style.ambient) / (1.0 + style.falloff * np.minimum(depth, 30.0) ** 2)
-    colour = colour * (shade * light)[..., None]
+    lit = shade * light
+    if style.window_glow > 0:
+        lit = np.where(mat == M_WINDOW, style.window_glow, lit)
+    colour = colour * lit[..., None]
     rgb = np.clip(colour * 255.0 + 0.5, 0, 255).astype(np.uint8)
     return Frame(rgb=rgb, depth=depth.astype(np.float32), labels=labels)
 

@@ -190,12 +190,22 @@ def main(argv: list[str] | None = None) -> None:
         "(render.approach_doors; validation frames never are)",
     )
     ap.add_argument(
+        "--look-variety",
+        type=float,
+        default=0.0,
+        help="share of the training styles with the extra looks of render.random_style (glowing "
+        "windows, wall textures changing at corners only, more doors without a frame; validation "
+        "frames never have them)",
+    )
+    ap.add_argument(
         "--device", default=None, help="torch device (default: CUDA when torch sees a GPU, else CPU)"
     )
     args = ap.parse_args(argv)
 
     if not 0.0 <= args.door_closeups <= 1.0:
         ap.error(f"--door-closeups {args.door_closeups}: expected a share in [0, 1]")
+    if not 0.0 <= args.look_variety <= 1.0:
+        ap.error(f"--look-variety {args.look_variety}: expected a share in [0, 1]")
     lo, hi = args.height_range
     if not MIN_CAMERA_HEIGHT_M <= lo <= hi <= MAX_CAMERA_HEIGHT_M:
         ap.error(
@@ -223,6 +233,7 @@ def main(argv: list[str] | None = None) -> None:
         along_corridor_prob=args.along_corridor,
         with_depth=False,
         door_closeup_prob=args.door_closeups,
+        look_variety=args.look_variety,
     )
     val_maps = generated_maps(EVAL_SEED_BASE + 500_000, args.val_buildings)
     if args.corridor_buildings:

@@ -808,3 +808,34 @@ def test_segment_help_names_the_default_min_confidence(capsys):
         main(["segment", "--help"])
     help_text = " ".join(capsys.readouterr().out.split())
     assert f"DEFAULT_MIN_CONFIDENCE, {DEFAULT_MIN_CONFIDENCE}," in help_text
+
+
+def test_look_variety_is_a_training_option_that_leaves_the_default_looks_alone(building):
+    """``look_variety`` 0 draws the styles of before bit for bit (the test renders stay
+    the same frames); at 1 every building's windows glow with daylight (brighter than
+    the same windows lit like the walls) and its wall texture changes only at corners."""
+    from dataclasses import replace
+
+    from segmentation.render import CORNERS_ONLY
+
+    camera = Camera.kinect()
+    plain = random_style(building, np.random.default_rng(4), camera.height_m)
+    same = random_style(building, np.random.default_rng(4), camera.height_m, look_variety=0.0)
+    for name in plain.__dataclass_fields__:
+        assert np.array_equal(getattr(plain, name), getattr(same, name)), name
+    assert plain.window_glow == 0.0
+    rngs = [np.random.default_rng(seed) for seed in range(20)]
+    looks = [random_style(building, rng, camera.height_m, look_variety=1.0) for rng in rngs]
+    assert all(s.window_glow >= 1.1 and s.wall_block == CORNERS_ONLY for s in looks)
+    assert any(s.frame_w == 0.0 for s in looks) and any(s.frame_w > 0.0 for s in looks)
+    style = looks[0]
+    brighter = 0
+    for pose in sample_poses(building, np.random.default_rng(1), 30):
+        glow = render_frame(building, tuple(pose), camera, style)
+        if not np.any(glow.labels == WINDOW):
+            continue
+        lit = render_frame(building, tuple(pose), camera, replace(style, window_glow=0.0))
+        window = glow.labels == WINDOW
+        brighter += int(glow.rgb[window].mean() > lit.rgb[window].mean())
+        assert np.array_equal(glow.rgb[~window], lit.rgb[~window])
+    assert brighter >= 1

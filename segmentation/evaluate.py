@@ -66,12 +66,18 @@ CONFIDENCE_STEPS = tuple(round(0.5 + 0.05 * i, 2) for i in range(10))
 
 def scores(truth: np.ndarray, pred: np.ndarray, camera: Camera) -> dict:
     """Per-class IoU, mean IoU over wall/door/window and over all classes, pixel and scanline accuracy."""
-    conf = confusion(truth, pred)
+    _, scan_conf = scanline_accuracy(truth, pred, camera)
+    return scores_from_confusions(confusion(truth, pred), scan_conf, len(truth))
+
+
+def scores_from_confusions(conf: np.ndarray, scan_conf: np.ndarray, frames: int) -> dict:
+    """:func:`scores` from the pixel and scanline confusions (i64[C, C], summed over any
+    number of frame sets)."""
     ious = iou(conf)
-    scan_acc, scan_conf = scanline_accuracy(truth, pred, camera)
+    scan_acc = float(np.trace(scan_conf) / max(scan_conf.sum(), 1))
     scan_ious = iou(scan_conf)
     return {
-        "frames": len(truth),
+        "frames": frames,
         "iou": {CLASS_NAMES[c]: round(float(ious[c]), 4) for c in range(NUM_CLASSES)},
         "miou_wall_door_window": round(float(np.nanmean(ious[list(SEMANTIC)])), 4),
         "miou_all": round(float(np.nanmean(ious)), 4),

@@ -205,7 +205,7 @@ def test_shipped_weights_label_unseen_render():
 def test_import_segmentation_does_not_load_jax():
     code = (
         "import sys, segmentation, segmentation.render, segmentation.segment, segmentation.evaluate, "
-        "segmentation.train, segmentation.scanline; "
+        "segmentation.train, segmentation.scanline, segmentation.score_sequences; "
         "bad = [m for m in sys.modules if m == 'jax' or m.startswith('jax.')]; "
         "assert not bad, bad"
     )
@@ -839,3 +839,23 @@ def test_look_variety_is_a_training_option_that_leaves_the_default_looks_alone(b
         brighter += int(glow.rgb[window].mean() > lit.rgb[window].mean())
         assert np.array_equal(glow.rgb[~window], lit.rgb[~window])
     assert brighter >= 1
+
+
+def test_score_sequences_reads_labelled_frames_by_class_name(tmp_path, building):
+    """``segmentation.score_sequences`` on a sequence with labels/: the shipped network
+    scores on the renderer's own frames as it does in evaluate (well above a "wall
+    everywhere" labeller), the same whatever ids the map gives its classes, and a
+    sequence without labels/ is a one-line error naming it."""
+    from segmentation.score_sequences import main as score
+
+    results = []
+    for sub, classes in (("canonical", None), ("renamed", {2: "wall", 5: "door", 7: "window"})):
+        seq, _ = _sequence(tmp_path / sub, building, num_frames=6, classes=classes)
+        results.append(score([str(seq), "--json", str(tmp_path / f"{sub}.json")])["all"])
+    assert json.dumps(results[0]) == json.dumps(results[1])  # NaN (no "other" pixel) != NaN
+    assert results[0]["frames"] == 6
+    assert results[0]["iou"]["wall"] > 0.5 and results[0]["scanline_accuracy"] > 0.7, results[0]
+    assert json.dumps(json.loads((tmp_path / "canonical.json").read_text())["all"]) == json.dumps(results[0])
+    shutil.rmtree(seq / "labels")
+    with pytest.raises(InputError, match="labels: missing"):
+        score([str(seq)])

@@ -194,8 +194,8 @@ def main(argv: list[str] | None = None) -> None:
         type=float,
         default=0.0,
         help="share of the training styles with the extra looks of render.random_style (glowing "
-        "windows, wall textures changing at corners only, more doors without a frame; validation "
-        "frames never have them)",
+        "windows, wall textures changing at corners only, more doors without a frame, half of them "
+        "in everyday looks; validation frames never have them)",
     )
     ap.add_argument(
         "--device", default=None, help="torch device (default: CUDA when torch sees a GPU, else CPU)"

@@ -61,6 +61,11 @@ RAY_BINS = 32
 ROOM_INIT_STD = (2.0, 2.0, 2.0)  # the paper's room-level start: 2 m, 2 m, 2 rad
 
 
+#: metres: the thinnest wall a map at a finer resolution is assumed to draw (walls are
+#: built thicker than this); the ghost prior's path samples should not skip one.
+THINNEST_WALL_M = 0.05
+
+
 def enable_compilation_cache(directory: str | os.PathLike | None = None) -> None:
     """Turn on JAX's persistent compilation cache (compiles are slow on 2 cores)."""
     directory = directory or os.environ.get("SEDAR_JAX_CACHE") or Path.home() / ".cache" / "sedar_jax" / "jax"
@@ -350,12 +355,35 @@ class Localiser:
         _check_scan_arrays(label, range_, self.bearing.shape[0], "argument", num_frames, self.map.classes)
         force = np.zeros(num_frames, bool)
         force[0] = True
+        deltas = odometry_deltas(odom)
+        self._warn_coarse_ghost_path(deltas)
         return FrameInput(
-            jnp.asarray(odometry_deltas(odom)),
+            jnp.asarray(deltas),
             jnp.asarray(label, jnp.int32),
             jnp.asarray(range_),
             jnp.asarray(force),
         )
+
+    def _warn_coarse_ghost_path(self, deltas: np.ndarray) -> None:
+        """Warn when the ghost prior's samples along one update's motion (at most the
+        update gate's distance plus the longest frame step, metres) fall further apart
+        than the thinnest wall the map can draw (one cell, and walls are at least
+        :data:`THINNEST_WALL_M` thick): a particle could then cross it unpenalised."""
+        config = self.config
+        if not (config.use_ghost_prior and config.ghost_along_path) or len(deltas) < 2:
+            return
+        longest = float(np.hypot(deltas[1:, 0], deltas[1:, 1]).max()) + self.settings.update_min_d
+        samples = config.ghost_path_samples
+        spacing = longest / max(samples - 1, 1)
+        thinnest = max(self.map.resolution, THINNEST_WALL_M)
+        if spacing > thinnest:
+            needed = int(np.ceil(longest / thinnest)) + 1
+            warnings.warn(
+                f"odometry: steps of up to {longest:.2f} m between updates put the ghost prior's "
+                f"{samples} samples {spacing * 100:.0f} cm apart, more than a {thinnest * 100:.0f} cm "
+                f"wall (a particle may cross it unpenalised); set ghost_path_samples >= {needed}",
+                stacklevel=3,
+            )
 
     def run(
         self,

@@ -255,3 +255,35 @@ def test_path_prior_catches_a_step_across_a_thin_wall() -> None:
     assert end_only[2] < 0.0
     assert path[2] <= end_only[2]
     assert path[3] < wall_cost  # off the map
+
+
+def test_long_steps_need_the_samples_the_warning_asks_for() -> None:
+    """A 1.5 m step across the 1-cell (0.1 m) wall stub, started at 20 phases of a cell:
+    8 samples (0.21 m apart) let some steps through unpenalised; the count that
+    ``Localiser.frames``'s warning asks for (ceil(1.5 / 0.1) + 1 = 16) catches every one."""
+    import warnings
+
+    from sedar_jax.api import Localiser
+
+    x0, y = cell_centre_world(GHOST_MAP, 30, 22)
+    phase = np.linspace(0.0, 0.1, 20, endpoint=False)
+    starts, ends = np.zeros((20, 3), np.float32), np.zeros((20, 3), np.float32)
+    # the map is rotated by its origin's yaw: step along the map's column axis
+    yaw = GHOST_MAP.origin[2]
+    along = np.array([math.cos(yaw), math.sin(yaw)])
+    for i, p in enumerate(phase):
+        starts[i, :2] = np.array([x0, y]) + p * along
+        ends[i, :2] = starts[i, :2] + 1.5 * along
+    crossed = {n: np.asarray(prior_path(GHOST_FIELDS, starts, ends, jnp.float32(EPS_G), n)) for n in (8, 16)}
+    assert np.any(crossed[8] == 0.0) and np.all(crossed[8] <= 0.0)
+    assert np.all(crossed[16] < 0.0)
+
+    loc = Localiser(GHOST_MAP, "rays", np.zeros(1, np.float32), 4.0)
+    odom = np.zeros((3, 3))
+    odom[:, 0] = [0.0, 1.25, 2.5]  # 1.25 m a frame + the 0.25 m gate: 1.5 m
+    label, rng = np.ones((3, 1), np.uint8), np.full((3, 1), np.nan, np.float32)
+    with pytest.warns(UserWarning, match="set ghost_path_samples >= 16"):
+        loc.frames(odom, label, rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        loc.frames(odom / 10, label, rng)  # 0.375 m / 7 = 5.4 cm < 10 cm: no warning

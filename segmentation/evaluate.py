@@ -28,7 +28,6 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -57,7 +56,7 @@ from segmentation.metrics import (
 from segmentation.render import CLASS_NAMES, MAX_CAMERA_HEIGHT_M, MIN_CAMERA_HEIGHT_M, NUM_CLASSES
 from segmentation.scanline import band_rows
 from segmentation.segment import label_frames
-from segmentation.weights_io import DEFAULT_WEIGHTS, load_model
+from segmentation.weights_io import load_model, weights_path
 
 EVAL_SEED = 12345
 #: thresholds at which ``scanline_selective`` reports what --min-confidence would keep
@@ -128,7 +127,7 @@ def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: C
     """Scores on the first ``count`` generated buildings of the weights' last training
     run, each frame as that run rendered it (the render is sequential in one seeded
     generator, so a prefix of the buildings gives the same frames)."""
-    sidecar = Path(weights).with_suffix(".json") if weights else DEFAULT_WEIGHTS.with_suffix(".json")
+    sidecar = weights_path(weights).with_suffix(".json")
     try:
         run = json.loads(sidecar.read_text())["args"]
         seed, frames = int(run["seed"]), int(run["frames_per_building"])
@@ -137,7 +136,16 @@ def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: C
     maps = generated_maps(TRAIN_SEED_BASE + seed * 100_000, min(count, int(run.get("buildings", count))))
     heights = tuple(run.get("height_range", (0.85, 1.2)))  # runs before the option: the default
     closeups = float(run.get("door_closeups", 0.0))
-    fit = render_set(maps, frames, seed=seed, camera=camera, height_range=heights, door_closeup_prob=closeups)
+    looks = float(run.get("look_variety", 0.0))
+    fit = render_set(
+        maps,
+        frames,
+        seed=seed,
+        camera=camera,
+        height_range=heights,
+        door_closeup_prob=closeups,
+        look_variety=looks,
+    )
     pred = label_frames(model, fit.rgb, camera, torch.device("cpu"), flip=flip)
     return {"seed": seed, **scores(fit.labels, pred, camera)}
 
@@ -158,7 +166,7 @@ def _camera_height(text: str) -> float:
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--weights", default=None, help="state_dict (default: the shipped weights)")
+    ap.add_argument("--weights", default=None, help='state_dict, or shipped "default" / "looks"')
     ap.add_argument("--generated", type=int, default=24, help="unseen generated buildings")
     ap.add_argument("--frames", type=int, default=12, help="frames per generated building")
     ap.add_argument("--real-frames", type=int, default=24, help="frames per real floorplan")

@@ -366,9 +366,10 @@ class Localiser:
 
     def _warn_coarse_ghost_path(self, deltas: np.ndarray) -> None:
         """Warn when the ghost prior's samples along one update's motion (at most the
-        update gate's distance plus the longest frame step, metres) fall further apart
-        than the thinnest wall the map can draw (one cell, and walls are at least
-        :data:`THINNEST_WALL_M` thick): a particle could then cross it unpenalised."""
+        update gate's distance plus the longest frame step, metres) fall more than 1.5x
+        further apart than the thinnest wall the map can draw (one cell, and walls are at
+        least :data:`THINNEST_WALL_M` thick): a particle crossing it square on then
+        escapes its penalty a third of the time or more."""
         config = self.config
         if not (config.use_ghost_prior and config.ghost_along_path) or len(deltas) < 2:
             return
@@ -376,7 +377,7 @@ class Localiser:
         samples = config.ghost_path_samples
         spacing = longest / max(samples - 1, 1)
         thinnest = max(self.map.resolution, THINNEST_WALL_M)
-        if spacing > thinnest:
+        if spacing > 1.5 * thinnest:
             needed = int(np.ceil(longest / thinnest)) + 1
             warnings.warn(
                 f"odometry: steps of up to {longest:.2f} m between updates put the ghost prior's "

@@ -28,6 +28,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -56,7 +57,7 @@ from segmentation.metrics import (
 from segmentation.render import CLASS_NAMES, MAX_CAMERA_HEIGHT_M, MIN_CAMERA_HEIGHT_M, NUM_CLASSES
 from segmentation.scanline import band_rows
 from segmentation.segment import label_frames
-from segmentation.weights_io import load_model, weights_path
+from segmentation.weights_io import DEFAULT_WEIGHTS, load_model
 
 EVAL_SEED = 12345
 #: thresholds at which ``scanline_selective`` reports what --min-confidence would keep
@@ -127,7 +128,7 @@ def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: C
     """Scores on the first ``count`` generated buildings of the weights' last training
     run, each frame as that run rendered it (the render is sequential in one seeded
     generator, so a prefix of the buildings gives the same frames)."""
-    sidecar = weights_path(weights).with_suffix(".json")
+    sidecar = Path(weights).with_suffix(".json") if weights else DEFAULT_WEIGHTS.with_suffix(".json")
     try:
         run = json.loads(sidecar.read_text())["args"]
         seed, frames = int(run["seed"]), int(run["frames_per_building"])

@@ -286,4 +286,4 @@ def test_long_steps_need_the_samples_the_warning_asks_for() -> None:
         loc.frames(odom, label, rng)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        loc.frames(odom / 10, label, rng)  # 0.375 m / 7 = 5.4 cm < 10 cm: no warning
+        loc.frames(odom / 2, label, rng)  # 0.875 m / 7 = 12.5 cm < 1.5 x 10 cm: no warning

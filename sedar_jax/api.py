@@ -373,7 +373,12 @@ class Localiser:
         config = self.config
         if not (config.use_ghost_prior and config.ghost_along_path) or len(deltas) < 2:
             return
-        longest = float(np.hypot(deltas[1:, 0], deltas[1:, 1]).max()) + self.settings.update_min_d
+        steps = np.hypot(deltas[1:, 0], deltas[1:, 1])
+        # the filter drops a glitch's step (odom_jump_d / _a) rather than moving by it
+        kept = (steps <= self.settings.odom_jump_d) & (np.abs(deltas[1:, 2]) <= self.settings.odom_jump_a)
+        if not np.any(kept):
+            return
+        longest = float(steps[kept].max()) + self.settings.update_min_d
         samples = config.ghost_path_samples
         spacing = longest / max(samples - 1, 1)
         thinnest = max(self.map.resolution, THINNEST_WALL_M)
@@ -381,7 +386,7 @@ class Localiser:
             needed = int(np.ceil(longest / thinnest)) + 1
             warnings.warn(
                 f"odometry: steps of up to {longest:.2f} m between updates put the ghost prior's "
-                f"{samples} samples {spacing * 100:.0f} cm apart, more than a {thinnest * 100:.0f} cm "
+                f"{samples} samples {spacing * 100:.0f} cm apart, over 1.5x a {thinnest * 100:.0f} cm "
                 f"wall (a particle may cross it unpenalised); set ghost_path_samples >= {needed}",
                 stacklevel=3,
             )

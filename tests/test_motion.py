@@ -278,12 +278,14 @@ def test_long_steps_need_the_samples_the_warning_asks_for() -> None:
     assert np.any(crossed[8] == 0.0) and np.all(crossed[8] <= 0.0)
     assert np.all(crossed[16] < 0.0)
 
-    loc = Localiser(GHOST_MAP, "rays", np.zeros(1, np.float32), 4.0)
-    odom = np.zeros((3, 3))
-    odom[:, 0] = [0.0, 1.25, 2.5]  # 1.25 m a frame + the 0.25 m gate: 1.5 m
-    label, rng = np.ones((3, 1), np.uint8), np.full((3, 1), np.nan, np.float32)
+    from sedar_jax.config import Settings
+
+    loc = Localiser(GHOST_MAP, "rays", np.zeros(1, np.float32), 4.0, Settings(update_min_d=0.6))
+    odom = np.zeros((4, 3))
+    odom[:, 0] = [0.0, 0.9, 1.8, 5.0]  # 0.9 m a frame + the 0.6 m gate: 1.5 m (then a glitch)
+    label, rng = np.ones((4, 1), np.uint8), np.full((4, 1), np.nan, np.float32)
     with pytest.warns(UserWarning, match="set ghost_path_samples >= 16"):
-        loc.frames(odom, label, rng)
+        loc.frames(odom, label, rng)  # the 3.2 m glitch is dropped by the filter, not counted
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        loc.frames(odom / 2, label, rng)  # 0.875 m / 7 = 12.5 cm < 1.5 x 10 cm: no warning
+        loc.frames(odom[:3] / 4, label[:3], rng[:3])  # 0.825 m / 7 = 11.8 cm < 1.5 x 10 cm: no warning

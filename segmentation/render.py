@@ -432,7 +432,8 @@ def random_style(
     training option; 0, the default and what evaluation renders, draws exactly the
     styles of before): windows glowing with daylight, wall textures that change only at
     corners, and four doors in ten without a frame, so that a door close-up must be told
-    from the wall by its own panel.
+    from the wall by its own panel; half of those buildings also get everyday looks
+    (:func:`_everyday_textures`).
 
     ``outdoor_windows`` is the chance that the building's windows show a view outside
     (:func:`make_outdoor_texture`) rather than a texture from the common generator; the

@@ -27,11 +27,11 @@ from sedar_jax.errors import InputError, run_main
 from segmentation.camera import load_camera
 from segmentation.evaluate import scores_from_confusions
 from segmentation.metrics import confusion, scanline_accuracy
-from segmentation.render import CEILING, CLASS_NAMES, DOOR, FLOOR, NUM_CLASSES, OTHER, WALL, WINDOW
+from segmentation.render import CLASS_NAMES, NUM_CLASSES, OTHER
 from segmentation.segment import label_frames, map_classes, pick_device, read_label_frame, read_rgb
 from segmentation.weights_io import load_model
 
-_NETWORK_CLASS = {"wall": WALL, "door": DOOR, "window": WINDOW, "floor": FLOOR, "ceiling": CEILING}
+_NETWORK_CLASS = {name: cid for cid, name in enumerate(CLASS_NAMES)}
 
 
 def truth_lut(map_classes_: dict[int, str], image_classes: dict[int, str]) -> np.ndarray:

@@ -167,7 +167,7 @@ def _camera_height(text: str) -> float:
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--weights", default=None, help='state_dict, or shipped "default" / "looks"')
+    ap.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
     ap.add_argument("--generated", type=int, default=24, help="unseen generated buildings")
     ap.add_argument("--frames", type=int, default=12, help="frames per generated building")
     ap.add_argument("--real-frames", type=int, default=24, help="frames per real floorplan")

@@ -859,3 +859,46 @@ def test_score_sequences_reads_labelled_frames_by_class_name(tmp_path, building)
     shutil.rmtree(seq / "labels")
     with pytest.raises(InputError, match="labels: missing"):
         score([str(seq)])
+
+
+def test_blend_lies_between_its_two_networks(tmp_path):
+    """``segmentation.blend``: alpha 0 and 1 give back the two networks' outputs, 0.5 the
+    mean of every floating tensor (BatchNorm statistics included; its step counter from
+    A), and networks of different shapes are a one-line error naming the file."""
+    from segmentation.blend import blend_state, main
+    from segmentation.weights_io import save_weights
+
+    torch.manual_seed(2)
+    a, b = (UNet(SegConfig(base=4, depth=2, column_context=True)).eval() for _ in range(2))
+    b.stem[1].running_mean.fill_(2.0)
+    b.stem[1].num_batches_tracked.fill_(7)
+    save_weights(a, tmp_path / "a.pt")
+    save_weights(b, tmp_path / "b.pt", {"note": "fine-tuned"})
+    rgb = torch.from_numpy(np.random.default_rng(6).integers(0, 256, (2, 3, 32, 48)).astype(np.float32))
+    for alpha, ref in ((0.0, "a"), (1.0, "b")):
+        out = str(tmp_path / f"{alpha}.pt")
+        main([str(tmp_path / "a.pt"), str(tmp_path / "b.pt"), out, "--alpha", str(alpha)])
+        with torch.no_grad():
+            got = load_model(tmp_path / f"{alpha}.pt")(rgb)
+            want = load_model(tmp_path / f"{ref}.pt")(rgb)
+        assert float((got - want).abs().max()) < 0.05 * float(want.abs().max())  # int8 rounding only
+    mid = blend_state(a.state_dict(), b.state_dict(), 0.5)
+    for key, value in a.state_dict().items():
+        if value.is_floating_point():
+            torch.testing.assert_close(mid[key], (value + b.state_dict()[key]) / 2)
+    a_mean = float(a.stem[1].running_mean.mean())
+    assert float(mid["stem.1.running_mean"].mean()) == pytest.approx(1.0 + a_mean / 2)
+    assert int(mid["stem.1.num_batches_tracked"]) == int(a.stem[1].num_batches_tracked)
+    meta = json.loads((tmp_path / "0.0.json").read_text())
+    assert meta["blend"]["alpha"] == 0.0 and meta["b_record"]["note"] == "fine-tuned"
+    with pytest.raises(ValueError, match="alpha"):
+        blend_state(a.state_dict(), b.state_dict(), 1.5)
+    save_weights(UNet(SegConfig(base=6, depth=2, column_context=True)), tmp_path / "wide.pt")
+    done = subprocess.run(
+        [sys.executable, "-m", "segmentation.blend", str(tmp_path / "a.pt"), str(tmp_path / "wide.pt"),
+         str(tmp_path / "x.pt"), "--alpha", "0.5"],
+        cwd=REPO, capture_output=True, text=True,
+    )
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"python -m segmentation.blend: error: {tmp_path / 'wide.pt'}"), last

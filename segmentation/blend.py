@@ -40,7 +40,7 @@ from segmentation.model import UNet
 from segmentation.weights_io import STORAGES, load_model, save_weights
 
 #: Training stages draw buildings from ``TRAIN_SEED_BASE + stage_seed * 100_000``; stages
-#: 1-11 used stage seeds up to 14 (10 and 15 fall on the test and validation seeds).
+#: 1-12 used stage seeds up to 16 (10 and 15 fall on the test and validation seeds).
 RECALIBRATION_SEED = 19
 
 
@@ -136,6 +136,10 @@ def main(argv: list[str] | None = None) -> None:
     )
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
+    if not 0.0 <= args.alpha <= 1.0:
+        ap.error(f"--alpha must lie in [0, 1], got {args.alpha}")
+    if args.recalibrate < 0:
+        ap.error(f"--recalibrate must be 0 or more buildings, got {args.recalibrate}")
     torch.set_num_threads(args.threads)
     model_a, model_b = load_model(args.a), load_model(args.b)
     try:

@@ -902,3 +902,26 @@ def test_blend_lies_between_its_two_networks(tmp_path):
     assert done.returncode == 2 and "Traceback" not in done.stderr
     last = done.stderr.strip().splitlines()[-1]
     assert last.startswith(f"python -m segmentation.blend: error: {tmp_path / 'wide.pt'}"), last
+
+
+def test_batchnorm_recalibration_gives_the_mean_over_the_frames_and_their_mirrors():
+    """``recalibrate_batchnorm``: the first BatchNorm's running mean becomes the mean of
+    the stem convolution's output over the (normalised) frames and their mirror images,
+    its variance that output's variance; the weights stay, and momentum is restored."""
+    from segmentation.blend import recalibrate_batchnorm
+
+    torch.manual_seed(3)
+    model = UNet(SegConfig(base=4, depth=2)).eval()
+    learnt = model.state_dict().items()
+    weights = {k: v.clone() for k, v in learnt if "running" not in k and "num_batches" not in k}
+    rgb = np.random.default_rng(7).integers(0, 256, (8, 32, 48, 3), dtype=np.uint8)
+    recalibrate_batchnorm(model, rgb, batch_size=4)
+    x = torch.from_numpy(rgb).permute(0, 3, 1, 2).float()
+    with torch.no_grad():
+        out = model.stem[0]((torch.cat([x, x.flip(-1)]) - model.mean) / model.std)
+    torch.testing.assert_close(model.stem[1].running_mean, out.mean((0, 2, 3)), rtol=1e-4, atol=1e-3)
+    var = out.var((0, 2, 3))
+    torch.testing.assert_close(model.stem[1].running_var, var, rtol=0.02, atol=1e-3)  # batch vars, unbiased
+    assert model.stem[1].momentum == 0.1 and not model.training
+    for key, value in weights.items():
+        assert torch.equal(model.state_dict()[key], value), key

@@ -21,7 +21,6 @@ at 0.4-1.6 m; seeds that no training stage drew, see ``RECALIBRATION_SEED``), wi
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +36,7 @@ from segmentation.data import (
     render_set,
 )
 from segmentation.model import UNet
-from segmentation.weights_io import STORAGES, load_model, save_weights
+from segmentation.weights_io import STORAGES, load_model, save_weights, weights_record
 
 #: Training stages draw buildings from ``TRAIN_SEED_BASE + stage_seed * 100_000``; stages
 #: 1-12 used stage seeds up to 16 (10 and 15 fall on the test and validation seeds).
@@ -155,12 +154,7 @@ def main(argv: list[str] | None = None) -> None:
             "seed": RECALIBRATION_SEED,
             "look_variety": args.look_variety,
         }
-    for tag, path in (("a_record", args.a), ("b_record", args.b)):
-        sidecar = Path(path).with_suffix(".json")
-        if sidecar.is_file():
-            record = json.loads(sidecar.read_text())
-            record.pop("config", None)
-            info[tag] = record
+    info["a_record"], info["b_record"] = weights_record(args.a), weights_record(args.b)
     save_weights(model, args.out, info, storage=args.storage)
     recal = f", BatchNorm recalibrated on {2 * args.recalibrate} buildings" if args.recalibrate else ""
     print(f"wrote {args.out} (alpha {args.alpha}, {args.storage}{recal})")

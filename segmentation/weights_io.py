@@ -98,6 +98,15 @@ def load_model(weights: str | Path | None = None, device: str | torch.device = "
     return model.to(device).eval()
 
 
+def weights_record(path: str | Path) -> dict:
+    """How the weights at ``path`` were made: their sidecar's record without the network
+    config ({} when there is no sidecar)."""
+    sidecar = Path(path).with_suffix(".json")
+    record = json.loads(sidecar.read_text()) if sidecar.is_file() else {}
+    record.pop("config", None)
+    return record
+
+
 def main(argv: list[str] | None = None) -> None:
     """``python -m segmentation.weights_io IN OUT --storage int8``: rewrite weights in
     another storage (the sidecar's record is kept, with the new storage and the source)."""
@@ -109,9 +118,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--storage", choices=STORAGES, default="int8")
     args = ap.parse_args(argv)
     model = load_model(args.source)
-    sidecar = Path(args.source).with_suffix(".json")
-    info = json.loads(sidecar.read_text()) if sidecar.is_file() else {}
-    info.pop("config", None)
+    info = weights_record(args.source)
     info["converted_from"] = {"file": str(args.source), "storage": info.pop("storage", "fp16")}
     save_weights(model, args.out, info, storage=args.storage)
     print(f"wrote {args.out} ({Path(args.out).stat().st_size / 2**20:.2f} MiB, {args.storage})")

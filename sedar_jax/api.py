@@ -50,6 +50,7 @@ from sedar_jax.pf.filter import (
     build_step,
     init_gaussian,
     init_global,
+    odometry_glitch,
 )
 from sedar_jax.pf.ray_doors import attach_door_table, num_doors
 from sedar_jax.pf.ray_lut import LUT_MAX_MB, attach_first_hit_table, table_megabytes
@@ -374,8 +375,8 @@ class Localiser:
         if not (config.use_ghost_prior and config.ghost_along_path) or len(deltas) < 2:
             return
         steps = np.hypot(deltas[1:, 0], deltas[1:, 1])
-        # the filter drops a glitch's step (odom_jump_d / _a) rather than moving by it
-        kept = (steps <= self.settings.odom_jump_d) & (np.abs(deltas[1:, 2]) <= self.settings.odom_jump_a)
+        # the filter drops a glitch's step rather than moving by it
+        kept = ~np.asarray(odometry_glitch(deltas[1:], self.settings.odom_jump_d, self.settings.odom_jump_a))
         if not np.any(kept):
             return
         longest = float(steps[kept].max()) + self.settings.update_min_d

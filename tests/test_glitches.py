@@ -238,3 +238,23 @@ def test_repeated_or_decreasing_stamps_are_input_errors(seq: Sequence) -> None:
         }
         with pytest.raises(InputError, match=f"stamp: stamps are not strictly increasing at frame {bad}"):
             validate_arrays("x/sequence.npz", arrays, seq.map.classes)
+
+
+def test_odometry_glitch_rule_on_hand_made_steps() -> None:
+    """One rule decides what the filter drops (and what the ghost-path warning leaves
+    out): a step over ``jump_d`` m or a turn over ``jump_a`` rad, or a non-finite one."""
+    from sedar_jax.pf.filter import odometry_glitch
+
+    steps = np.array(
+        [
+            [0.6, 0.79, 0.0],
+            [0.6, 0.81, 0.0],
+            [0.0, 0.0, -0.99],
+            [0.0, 0.0, -1.01],
+            [np.nan, 0.0, 0.0],
+            [0.0, 0.0, np.inf],
+        ]
+    )
+    dropped = np.asarray(odometry_glitch(steps, 1.0, 1.0))
+    np.testing.assert_array_equal(dropped, [False, True, False, True, True, True])
+    assert not bool(odometry_glitch(steps[0], 1.0, 1.0)) and bool(odometry_glitch(steps[1], 1.0, 1.0))

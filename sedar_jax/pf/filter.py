@@ -253,6 +253,17 @@ def _gated(acc: Array, params: FilterParams) -> Array:
     )
 
 
+def odometry_glitch(delta: Array, jump_d: Array | float, jump_a: Array | float) -> Array:
+    """bool[...]: which odometry steps f32[..., 3] (dx, dy m, dtheta rad) the filter
+    drops as glitches rather than moving by them: a translation over ``jump_d`` m, a
+    turn over ``jump_a`` rad, or a non-finite component."""
+    delta = jnp.asarray(delta, jnp.float32)
+    finite = jnp.all(jnp.isfinite(delta), axis=-1)
+    delta = jnp.where(jnp.isfinite(delta), delta, 0.0)
+    too_far = jnp.hypot(delta[..., 0], delta[..., 1]) > jump_d
+    return too_far | (jnp.abs(delta[..., 2]) > jump_a) | ~finite
+
+
 def build_step(config: FilterConfig, bearing: Array) -> Callable:
     """Make ``step(key, state, frame, fields, params[, tables]) -> (state, info)`` for
     ``config``. ``tables`` are :func:`~sedar_jax.pf.sensors.beam_tables` of the same
@@ -450,11 +461,7 @@ def build_step(config: FilterConfig, bearing: Array) -> Callable:
         if tables is None:
             tables = beam_tables(fields, params, config)
         delta = jnp.where(jnp.isfinite(frame.odom_delta), frame.odom_delta, 0.0).astype(jnp.float32)
-        jump = (
-            (jnp.hypot(delta[0], delta[1]) > params.odom_jump_d)
-            | (jnp.abs(delta[2]) > params.odom_jump_a)
-            | ~jnp.all(jnp.isfinite(frame.odom_delta))
-        )
+        jump = odometry_glitch(frame.odom_delta, params.odom_jump_d, params.odom_jump_a)
         delta = jnp.where(jump, jnp.zeros(3), delta)
         acc = compose(state.odom_since_update, delta)
         scan = Scan(

@@ -267,8 +267,10 @@ def test_torn_last_line_is_dropped_and_rows_are_not_duplicated(tmp_path: Path, w
 def test_sigkill_mid_sweep_loses_only_cells_in_flight(
     workdir: Path, local_rows: list[dict[str, str]]
 ) -> None:
-    # 12 cells, one per chunk: room for the kill to land mid-sweep.
-    (workdir / "kill.yaml").write_text(yaml.safe_dump({**SPEC, "seeds": 6}))
+    # 30 cells, one per chunk: room for the kill to land mid-sweep. (With 12, a fresh CI
+    # machine once wrote all of them between two polls.)
+    cells = 30
+    (workdir / "kill.yaml").write_text(yaml.safe_dump({**SPEC, "seeds": cells // 2}))
     out = workdir / "killed"
     cmd = [sys.executable, "-m", "sedar_jax.cli", "sweep", str(workdir / "kill.yaml"), "--out", str(out),
            "--batch-size", "1", "--quiet"]  # fmt: skip
@@ -280,20 +282,20 @@ def test_sigkill_mid_sweep_loses_only_cells_in_flight(
             if results.exists() and len(read_results(results)) >= 1:
                 break
             assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
-            time.sleep(0.05)
+            time.sleep(0.01)
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         proc.wait(30)
     assert proc.returncode == -signal.SIGKILL
     partial = read_results(results)
-    assert 1 <= len(partial) < 12, "the kill should land mid-sweep"
+    assert 1 <= len(partial) < cells, "the kill should land mid-sweep"
     run_sweep(load_spec(workdir / "kill.yaml"), out, progress=False, batch_size=1)
     rows = read_results(results)
     ids = [r["cell_id"] for r in rows]
-    assert len(ids) == len(set(ids)) == 12
+    assert len(ids) == len(set(ids)) == cells
     assert {r["cell_id"] for r in partial} <= set(ids)
     text = results.read_text()
-    assert text.endswith("\n") and text.count("\n") == 13
+    assert text.endswith("\n") and text.count("\n") == cells + 1
     reference = _by_id(local_rows)
     shared = [r for r in rows if r["cell_id"] in reference]
     assert len(shared) == 4  # seeds 0 and 1: the same cells as the uninterrupted run

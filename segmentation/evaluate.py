@@ -17,6 +17,12 @@ together, and for the two sets apart, as JSON. Each frame is labelled as ``sedar
 segment`` labels it: the network's output averaged with that of the mirrored frame
 (``--no-flip``: once).
 
+One draw renders each test building with two random looks, so the 12 real floorplans
+get 24 looks in all, and a few hard ones move the set's score by several points
+(MODEL_CARD "Appearance draws"). ``--draws N`` renders every set N times with fresh
+looks and poses (draw 0 is the one draw of before) and scores the N draws pooled,
+with each draw's scores beside them.
+
 ``--colour-baseline`` also scores a per-pixel colour-only classifier (the majority class
 of each RGB bin, 32 levels per channel, fitted on renders of training buildings): the
 renders vary appearance enough that colour alone must not separate the classes.
@@ -60,6 +66,8 @@ from segmentation.segment import label_frames
 from segmentation.weights_io import DEFAULT_WEIGHTS, load_model
 
 EVAL_SEED = 12345
+#: draw k of ``--draws`` renders its sets with the seeds of draw 0 plus k times this
+DRAW_SEED_STEP = 1000
 #: thresholds at which ``scanline_selective`` reports what --min-confidence would keep
 CONFIDENCE_STEPS = tuple(round(0.5 + 0.05 * i, 2) for i in range(10))
 
@@ -151,6 +159,50 @@ def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: C
     return {"seed": seed, **scores(fit.labels, pred, camera)}
 
 
+def render_draw(
+    args: argparse.Namespace,
+    camera: Camera,
+    maps: tuple[list, list, list],
+    seed: int,
+) -> dict[str, RenderedSet]:
+    """One appearance draw of the test sets, by name: "generated", "real" (when there are
+    real floorplans and ``--real-frames``), "corridor" and "door_closeups" (when asked
+    for). ``seed`` seeds the generated buildings' looks and poses; the other sets use
+    ``seed + 1``, ``+ 3`` and ``+ 4`` (``seed = EVAL_SEED``: the frames of before draws
+    existed)."""
+    generated, reals, corridors = maps
+    heights = (args.camera_height, args.camera_height)
+    sets = {"generated": render_set(generated, args.frames, seed, camera, height_range=heights)}
+    if reals and args.real_frames > 0:
+        sets["real"] = render_set(reals, args.real_frames, seed + 1, camera, height_range=heights)
+    if corridors:
+        sets["corridor"] = render_set(
+            corridors, args.frames, seed + 3, camera, height_range=heights, along_corridor_prob=0.5
+        )
+    if args.door_closeups > 0:
+        sets["door_closeups"] = render_set(
+            generated, args.door_closeups, seed + 4, camera, height_range=heights, door_closeup_prob=1.0
+        )
+    return sets
+
+
+def per_draw_summary(truth: np.ndarray, pred: np.ndarray, camera: Camera) -> dict[str, float]:
+    """mIoU over wall/door/window and scanline accuracy of one draw's frames."""
+    scored = scores(truth, pred, camera)
+    return {k: scored[k] for k in ("miou_wall_door_window", "scanline_accuracy")}
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def _camera_height(text: str) -> float:
     """argparse type: a camera height in metres the renderer can build rooms around."""
     try:
@@ -223,6 +275,15 @@ def main(argv: list[str] | None = None) -> dict:
         help="camera height of every test frame, metres (default 1.0; the heights the weights were trained "
         "at are in their sidecar, args.height_range, 0.85-1.2 when absent)",
     )
+    ap.add_argument(
+        "--draws",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="render the test sets N times with fresh looks and poses (seeds EVAL_SEED + 1000 k; k = 0 is "
+        "the one draw of before) and score them pooled, with each draw's mIoU and scanline accuracy "
+        "(per_draw): one draw gives the real floorplans only 24 looks",
+    )
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None, help="also write the results here")
     ap.add_argument(
@@ -236,86 +297,70 @@ def main(argv: list[str] | None = None) -> dict:
     camera = Camera.kinect(*args.image_size)
     model = load_model(args.weights)  # before rendering: a bad file fails at once
     t0 = time.time()
-    heights = (args.camera_height, args.camera_height)
-    gen = render_set(
+    reals = real_maps() if args.real_frames > 0 else []
+    test_maps = (
         generated_maps(EVAL_SEED_BASE, args.generated),
-        args.frames,
-        EVAL_SEED,
-        camera,
-        height_range=heights,
+        reals,
+        corridor_maps(CORRIDOR_EVAL_SEED_BASE, args.corridor),
     )
-    reals = real_maps()
-    real = None
-    if reals and args.real_frames > 0:
-        real = render_set(reals, args.real_frames, EVAL_SEED + 1, camera, height_range=heights)
-    corridor = None
-    if args.corridor > 0:
-        corridor = render_set(
-            corridor_maps(CORRIDOR_EVAL_SEED_BASE, args.corridor),
-            args.frames,
-            EVAL_SEED + 3,
-            camera,
-            height_range=heights,
-            along_corridor_prob=0.5,
-        )
-    closeups = None
-    if args.door_closeups > 0:
-        closeups = render_set(
-            generated_maps(EVAL_SEED_BASE, args.generated),
-            args.door_closeups,
-            EVAL_SEED + 4,
-            camera,
-            height_range=heights,
-            door_closeup_prob=1.0,
-        )
-    t1 = time.time()
-    cpu = torch.device("cpu")
-
     rows = band_rows(camera)
-
-    def label(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Labels u8[N, H, W] and band-row probabilities f32[N, C, B, W]."""
-        return label_frames(model, rgb, camera, cpu, 32, args.flip, args.rescale, probability_rows=rows)
-
-    pred_gen, probs_gen = label(gen.rgb)
-    pred_real, probs_real = label(real.rgb) if real is not None else (None, None)
-    t_inf = time.time() - t1
-    n_frames = len(gen.rgb) + (len(real.rgb) if real is not None else 0)
+    labelled: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    t_inf, n_frames = 0.0, 0
+    for draw in range(args.draws):
+        for name, frames in render_draw(args, camera, test_maps, EVAL_SEED + DRAW_SEED_STEP * draw).items():
+            t1 = time.time()
+            pred, probs = label_frames(
+                model,
+                frames.rgb,
+                camera,
+                torch.device("cpu"),
+                32,
+                args.flip,
+                args.rescale,
+                probability_rows=rows,
+            )
+            if name in ("generated", "real"):
+                t_inf += time.time() - t1
+                n_frames += len(frames.rgb)
+            labelled.setdefault(name, []).append((frames.labels, pred, probs))
     result: dict = {
         "weights": args.weights or "shipped",
         "flip": args.flip,
         "image_size": [camera.width, camera.height],
         "camera_height_m": args.camera_height,
         "rescale": args.rescale,
-        "generated": scores(gen.labels, pred_gen, camera),
+        "draws": args.draws,
     }
-    if real is not None:
-        result["real"] = scores(real.labels, pred_real, camera)
-        result["real_buildings"] = list(real.names)
-        all_truth = np.concatenate([gen.labels, real.labels])
-        all_pred = np.concatenate([pred_gen, pred_real])
-        result["all"] = scores(all_truth, all_pred, camera)
-        all_probs = np.concatenate([probs_gen, probs_real])
-        result["all"]["scanline_selective"] = selective_scanline_accuracy(
-            all_truth, all_pred, all_probs, camera, CONFIDENCE_STEPS
-        )
-    if corridor is not None:  # apart: "all" stays the same frames as before corridors existed
-        pred_corridor, _ = label(corridor.rgb)
-        result["corridor"] = scores(corridor.labels, pred_corridor, camera)
-    if closeups is not None:
-        pred_close, probs_close = label(closeups.rgb)
-        result["door_closeups"] = scores(closeups.labels, pred_close, camera)
-        result["door_closeups"]["scanline_selective"] = selective_scanline_accuracy(
-            closeups.labels, pred_close, probs_close, camera, CONFIDENCE_STEPS
-        )
+    pooled = {name: [np.concatenate(a) for a in zip(*draws, strict=True)] for name, draws in labelled.items()}
+    if "real" in pooled:
+        pooled["all"] = [np.concatenate(a) for a in zip(pooled["generated"], pooled["real"], strict=True)]
+        labelled["all"] = [
+            tuple(np.concatenate(a) for a in zip(g, r, strict=True))
+            for g, r in zip(labelled["generated"], labelled["real"], strict=True)
+        ]
+        result["real_buildings"] = [name for name, _ in reals]
+    # "all" is generated + real; the corridors and close-ups are scored apart, so that
+    # "all" stays the same frames as before they existed
+    for name in ("generated", "real", "all", "corridor", "door_closeups"):
+        if name not in pooled:
+            continue
+        truth, pred, probs = pooled[name]
+        result[name] = scores(truth, pred, camera)
+        if name in ("all", "door_closeups"):
+            result[name]["scanline_selective"] = selective_scanline_accuracy(
+                truth, pred, probs, camera, CONFIDENCE_STEPS
+            )
+        if args.draws > 1:
+            result[name]["per_draw"] = [per_draw_summary(t, p, camera) for t, p, _ in labelled[name]]
     if args.train_fit > 0:
         result["training_frames"] = train_fit(model, args.weights, args.train_fit, camera, args.flip)
     result["inference_ms_per_frame_batch32"] = round(1000 * t_inf / n_frames, 2)
     if args.colour_baseline:
         fit = render_set(generated_maps(TRAIN_SEED_BASE, 60), 12, EVAL_SEED + 2, camera)
         table = colour_classifier(fit)
-        test_truth = np.concatenate([gen.labels] + ([real.labels] if real is not None else []))
-        test_rgb = np.concatenate([gen.rgb] + ([real.rgb] if real is not None else []))
+        first = render_draw(args, camera, test_maps, EVAL_SEED)
+        test_truth = np.concatenate([first[k].labels for k in ("generated", "real") if k in first])
+        test_rgb = np.concatenate([first[k].rgb for k in ("generated", "real") if k in first])
         result["colour_only_baseline"] = scores(test_truth, colour_predict(table, test_rgb), camera)
     result["seconds"] = round(time.time() - t0, 1)
     text = json.dumps(result, indent=2)

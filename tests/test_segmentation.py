@@ -639,6 +639,23 @@ def test_evaluate_scores_corridor_buildings_apart_from_the_test_set(tmp_path):
     assert 0.0 <= result["corridor"]["miou_wall_door_window"] <= 1.0
 
 
+def test_evaluate_pools_several_appearance_draws(capsys):
+    """``--draws 2`` scores draw 0 (the frames of one draw) and a second draw of fresh
+    looks and poses, pooled, and reports each draw's scores."""
+    from segmentation import evaluate
+
+    args = ["--generated", "1", "--frames", "2", "--real-frames", "0", "--corridor", "0"]
+    one, two = evaluate.main(args), evaluate.main([*args, "--draws", "2"])
+    assert one["draws"] == 1 and "per_draw" not in one["generated"]
+    assert two["generated"]["frames"] == 4
+    first, second = two["generated"]["per_draw"]
+    assert first == {k: one["generated"][k] for k in ("miou_wall_door_window", "scanline_accuracy")}
+    assert second != first  # other looks and poses
+    with pytest.raises(SystemExit):
+        evaluate.main([*args, "--draws", "0"])
+    assert "must be at least 1" in capsys.readouterr().err
+
+
 def test_parse_image_size():
     from segmentation.camera import parse_image_size
 

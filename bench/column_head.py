@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 import torch
-from scanline_rules import frame_sets, scanline_labels
+from scanline_rules import VOTING_CLASSES, frame_sets, scanline_labels
 from torch import nn
 
 from segmentation.camera import Camera
@@ -49,7 +49,6 @@ from segmentation.weights_io import load_model
 #: training stages draw buildings from TRAIN_SEED_BASE + stage_seed * 100_000; 4 is one no stage used
 HEAD_SEED = 4
 PROFILE_BINS = 30
-VOTING_CLASSES = 4  # the scanline's labels: other, wall, door, window
 
 
 @torch.no_grad()
@@ -162,7 +161,6 @@ def main() -> None:
     ]
     feats = np.concatenate([column_features(model, s.rgb) for s in train_sets])
     truth = np.concatenate([scanline_labels(s.labels, camera, 7) for s in train_sets])
-    truth = np.where(truth < VOTING_CLASSES, truth, 0)  # a band all floor or ceiling: 0, as the vote
     print(f"{len(feats)} training frames in {time.time() - t0:.0f} s", file=sys.stderr)
     head = train_head(feats, truth, args.epochs)
     sets = [(which, name, frames) for which in args.set for name, frames in frame_sets(which, camera).items()]

@@ -156,9 +156,12 @@ def render_set(
     )
 
 
-def generated_maps(first_seed: int, count: int) -> list[tuple[str, SemanticMap]]:
-    """``count`` generated buildings with consecutive seeds."""
-    return [(f"generated_{s}", generate_building(s)) for s in range(first_seed, first_seed + count)]
+def generated_maps(first_seed: int, count: int, wide_doors: float = 0.0) -> list[tuple[str, SemanticMap]]:
+    """``count`` generated buildings with consecutive seeds (``wide_doors``: see generate_building)."""
+    return [
+        (f"generated_{s}", generate_building(s, wide_doors=wide_doors))
+        for s in range(first_seed, first_seed + count)
+    ]
 
 
 def corridor_maps(first_seed: int, count: int) -> list[tuple[str, SemanticMap]]:

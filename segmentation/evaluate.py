@@ -142,7 +142,8 @@ def train_fit(model: torch.nn.Module, weights: str | None, count: int, camera: C
         seed, frames = int(run["seed"]), int(run["frames_per_building"])
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InputError(sidecar, "args", f"no training record to rebuild its frames from ({exc})") from None
-    maps = generated_maps(TRAIN_SEED_BASE + seed * 100_000, min(count, int(run.get("buildings", count))))
+    buildings = min(count, int(run.get("buildings", count)))
+    maps = generated_maps(TRAIN_SEED_BASE + seed * 100_000, buildings, float(run.get("wide_doors", 0.0)))
     heights = tuple(run.get("height_range", (0.85, 1.2)))  # runs before the option: the default
     closeups = float(run.get("door_closeups", 0.0))
     looks = float(run.get("look_variety", 0.0))

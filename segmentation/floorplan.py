@@ -20,6 +20,10 @@ from sedar_jax.io.maps import FREE, OCCUPIED, UNKNOWN, SemanticMap
 
 WALL, DOOR, WINDOW = 1, 2, 3
 MAP_CLASSES = {WALL: "wall", DOOR: "door", WINDOW: "window"}
+#: width range of the wide doors of ``generate_building(wide_doors=...)``, metres
+WIDE_DOOR_M = (1.4, 4.0)
+#: second seed word of the stream that draws the wide doors
+WIDE_DOOR_STREAM = 0x5EDA
 
 
 def _split(rng: np.random.Generator, box: tuple[int, int, int, int], min_room: int, out: list) -> None:
@@ -87,10 +91,18 @@ def _cut_openings(
         place(a, a + w)
 
 
+def _fitting_width(wanted: tuple[int, int], room: int, fallback: tuple[int, int]) -> tuple[int, int]:
+    """``wanted`` (min, max cells) capped at ``room`` cells; ``fallback`` where its min does not fit."""
+    if room < wanted[0]:
+        return fallback
+    return wanted[0], min(wanted[1], room)
+
+
 def generate_building(
     seed: int,
     resolution: float | None = None,
     size_m: tuple[float, float] | None = None,
+    wide_doors: float = 0.0,
 ) -> SemanticMap:
     """A random multi-room building as a :class:`SemanticMap`.
 
@@ -98,11 +110,17 @@ def generate_building(
         seed: generator seed; the same seed gives the same building.
         resolution: metres per cell (default: 0.05 or 0.1 at random).
         size_m: (width, height) of the building's bounding box in metres (default random 7-22 m).
+        wide_doors: chance per interior wall that its doors are wide openings (double,
+            sliding or folding doors, WIDE_DOOR_M wide), and half that chance per
+            exterior side of a wide patio or balcony door. Real plans have many: in the
+            R2V and ZInD plans a third or more of the doors are over 1.3 m wide. Drawn
+            from a stream of their own, so 0 gives the same building as before it existed.
 
     Returns:
         The map; ``meta["inside"]`` is a bool[H, W] mask of the free cells inside the building.
     """
     rng = np.random.default_rng(seed)
+    wide = np.random.default_rng([seed, WIDE_DOOR_STREAM])
     res = float(resolution if resolution is not None else rng.choice([0.05, 0.05, 0.1]))
     if size_m is None:
         size_m = (float(rng.uniform(7.0, 22.0)), float(rng.uniform(7.0, 22.0)))
@@ -123,6 +141,7 @@ def generate_building(
     records: list = []
     _split(rng, inner, min_room, records)
     door_w = (round(0.75 / res), round(1.4 / res))
+    wide_w = (round(WIDE_DOOR_M[0] / res), round(WIDE_DOOR_M[1] / res))
     win_w = (round(0.6 / res), round(2.4 / res))
     edge = max(1, round(0.25 / res))
     for rec in records:
@@ -153,7 +172,10 @@ def generate_building(
 
             length = sr1 - sr0
         n_doors = 1 + int(rng.random() < 0.3 and length * res > 8)
-        _cut_openings(rng, labels, length, place_door, door_w, n_doors, edge)
+        this_door_w = door_w
+        if wide.random() < wide_doors:
+            this_door_w = _fitting_width(wide_w, length - 2 * edge - 1, door_w)
+        _cut_openings(rng, labels, length, place_door, this_door_w, n_doors, edge)
         if rng.random() < 0.12:
             _cut_openings(rng, labels, length, place_win, win_w, 1, edge)
 
@@ -181,6 +203,9 @@ def generate_building(
         _cut_openings(rng, labels, length, place, win_w, count, edge_ext)
         if k == front and rng.random() < 0.6:
             _cut_openings(rng, labels, length, lambda a, b, p=place: p(a, b, cls=DOOR), door_w, 1, edge_ext)
+        if wide.random() < wide_doors / 2:  # a patio door, over whatever window it meets
+            patio_w = _fitting_width(wide_w, length - 2 * edge_ext - 1, door_w)
+            _cut_openings(wide, labels, length, lambda a, b, p=place: p(a, b, cls=DOOR), patio_w, 1, edge_ext)
 
     # pillars: wall-labelled squares inside rooms
     for _ in range(int(rng.integers(0, 4))):

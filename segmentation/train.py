@@ -198,6 +198,13 @@ def main(argv: list[str] | None = None) -> None:
         "in everyday looks; validation frames never have them)",
     )
     ap.add_argument(
+        "--wide-doors",
+        type=float,
+        default=0.0,
+        help="chance per interior wall of the generated buildings that its doors are 1.4-4 m wide "
+        "(double, sliding, patio doors; floorplan.generate_building); validation buildings never have them",
+    )
+    ap.add_argument(
         "--device", default=None, help="torch device (default: CUDA when torch sees a GPU, else CPU)"
     )
     args = ap.parse_args(argv)
@@ -206,6 +213,8 @@ def main(argv: list[str] | None = None) -> None:
         ap.error(f"--door-closeups {args.door_closeups}: expected a share in [0, 1]")
     if not 0.0 <= args.look_variety <= 1.0:
         ap.error(f"--look-variety {args.look_variety}: expected a share in [0, 1]")
+    if not 0.0 <= args.wide_doors <= 1.0:
+        ap.error(f"--wide-doors {args.wide_doors}: expected a share in [0, 1]")
     lo, hi = args.height_range
     if not MIN_CAMERA_HEIGHT_M <= lo <= hi <= MAX_CAMERA_HEIGHT_M:
         ap.error(
@@ -221,7 +230,7 @@ def main(argv: list[str] | None = None) -> None:
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
-    maps = generated_maps(TRAIN_SEED_BASE + args.seed * 100_000, args.buildings)
+    maps = generated_maps(TRAIN_SEED_BASE + args.seed * 100_000, args.buildings, args.wide_doors)
     maps += corridor_maps(CORRIDOR_TRAIN_SEED_BASE + args.seed * 100_000, args.corridor_buildings)
     heights = tuple(args.height_range)
     train = render_set(

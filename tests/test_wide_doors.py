@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -62,3 +65,24 @@ def test_wide_doors_are_wide_and_as_many_as_asked():
     assert shares[0] == 0.0
     assert 0.15 < shares[1] < shares[2]
     assert shares[2] > 0.6
+
+
+def test_door_diagnostics_bins_columns_by_range() -> None:
+    """bench/door_diagnostics.py: door widths of a hand-made grid, and the per-range
+    shares of a hand-made scanline (a door called wall near, right far)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from door_diagnostics import door_widths_m, range_binned
+
+    grid = np.zeros((20, 40), np.uint8)
+    grid[2, 5:25] = DOOR  # 20 cells
+    grid[10:14, 30] = DOOR  # 4 cells, vertical
+    assert sorted(door_widths_m(grid, 0.1).round(6)) == [0.4, 2.0]
+    truth = np.array([DOOR] * 4 + [WALL] * 2, np.uint8)
+    pred = np.array([WALL, WALL, DOOR, DOOR, WALL, DOOR], np.uint8)
+    ranges = np.array([0.5, 0.7, 4.0, 4.2, 0.5, 0.6])
+    out = range_binned(truth, pred, ranges)
+    near, far = out["door"][0], out["door"][5]
+    assert near["range_m"] == [0.0, 1.0] and near["columns"] == 2 and near["right"] == 0.0
+    assert near["called_wall"] == 1.0
+    assert far["range_m"] == [3.5, 5.0] and far["columns"] == 2 and far["right"] == 1.0
+    assert out["wall"][0]["right"] == 0.5 and out["window"][0]["columns"] == 0

@@ -112,9 +112,10 @@ def generate_building(
         size_m: (width, height) of the building's bounding box in metres (default random 7-22 m).
         wide_doors: chance per interior wall that its doors are wide openings (double,
             sliding or folding doors, WIDE_DOOR_M wide), and half that chance per
-            exterior side of a wide patio or balcony door. Real plans have many: in the
-            R2V and ZInD plans a third or more of the doors are over 1.3 m wide. Drawn
-            from a stream of their own, so 0 gives the same building as before it existed.
+            exterior side of a wide patio or balcony door. Real plans have many: in each
+            of the shared R2V and ZInD plans 20-60 % of the doors are over 1.3 m wide.
+            Drawn from a stream of their own, so 0 gives the same building as before it
+            existed.
 
     Returns:
         The map; ``meta["inside"]`` is a bool[H, W] mask of the free cells inside the building.

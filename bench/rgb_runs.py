@@ -32,6 +32,7 @@ the end) and reused when there.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import shutil
 import subprocess
@@ -49,6 +50,7 @@ from segmentation.data import floorplan_root  # noqa: E402
 
 SEDAR = [sys.executable, "-m", "sedar_jax.cli"]
 OFFICE_CONFIG = REPO / "sedar_jax" / "configs" / "demo.yaml"
+SHIPPED_WEIGHTS = REPO / "segmentation" / "weights" / "sedar_seg.pt"
 
 
 def run(cmd: list[str]) -> str:
@@ -113,6 +115,17 @@ def localise(sequence: Path, filter_seed: int, set_name: str) -> dict:
     }
 
 
+def weights_file(weights: str) -> Path:
+    """The state_dict file of a ``--weights`` entry other than ``perfect``."""
+    return SHIPPED_WEIGHTS if weights == "shipped" else Path(weights)
+
+
+def weights_tag(path: Path) -> str:
+    """A folder name for a weights file's runs: its stem and a hash of its bytes, so a
+    reused ``--work`` never serves one file's labels for another."""
+    return f"{path.stem}_{hashlib.sha256(path.read_bytes()).hexdigest()[:10]}"
+
+
 def summarise(runs: list[dict]) -> list[dict]:
     """Per (weights, set): runs within 1 m, mean aligned ATE and per-sequence means, counts and
     ratios to the perfect labels' mean (when the perfect labels ran on that sequence).
@@ -175,13 +188,25 @@ def main(argv: list[str] | None = None) -> int:
         if weights not in ("perfect", "shipped") and not Path(weights).is_file():
             ap.error(f"--weights {weights}: no such file")
 
+    try:
+        runs = all_runs(args, confidences)
+    except RuntimeError as exc:  # a failed subprocess: its one line (the runs so far are printed)
+        print(f"bench/rgb_runs.py: error: {exc}", file=sys.stderr)
+        return 1
+    for line in summarise(runs):
+        print(json.dumps(line), flush=True)
+    return 0
+
+
+def all_runs(args: argparse.Namespace, confidences: list[float]) -> list[dict]:
+    """Every run of ``args``' weights, sets and seeds, each printed as one JSON line when done."""
     runs: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
         for set_name in args.sets:
             sources = source_sequences(set_name, work, args.office_seeds, args.office_frames, args.b_frames)
-            for k, (weights, confidence) in enumerate(zip(args.weights, confidences, strict=True)):
-                tag = weights if weights in ("perfect", "shipped") else f"w{k}_{Path(weights).stem}"
+            for weights, confidence in zip(args.weights, confidences, strict=True):
+                tag = "perfect" if weights == "perfect" else weights_tag(weights_file(weights))
                 for name, source in sources:
                     target = work / "runs" / f"{tag}_mc{confidence}" / set_name / name
                     labelled = labelled_copy(source, target, weights, confidence, set_name)
@@ -194,9 +219,7 @@ def main(argv: list[str] | None = None) -> int:
                         }
                         runs.append(record)
                         print(json.dumps(record), flush=True)
-    for line in summarise(runs):
-        print(json.dumps(line), flush=True)
-    return 0
+    return runs
 
 
 if __name__ == "__main__":

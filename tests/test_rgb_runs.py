@@ -44,3 +44,11 @@ def test_bad_arguments_are_one_line_usage_errors(tmp_path, capsys) -> None:
     with pytest.raises(SystemExit):
         main(["--weights", "perfect", "shipped", "--min-confidence", "0.6", "0.7", "0.8"])
     assert "one per --weights entry" in capsys.readouterr().err
+
+
+def test_a_failed_step_is_one_line_and_exit_status_1(tmp_path, capsys) -> None:
+    """sedar simulate refuses 0 frames: the script stops with that command's last line."""
+    code = main(["--weights", "perfect", "--sets", "office", "--office-seeds", "0", "--office-frames", "0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1
+    assert err[0].startswith("bench/rgb_runs.py: error: ") and "simulate" in err[0] and "exit" in err[0]

@@ -1,8 +1,8 @@
 """RGB-only end-to-end runs of segmentation weights: the runs every ship rule since stage 12 used.
 
     python bench/rgb_runs.py [--weights perfect shipped W.pt ...] [--min-confidence 0.6 ...]
-                             [--sets office b] [--office-seeds 0 1 2 3] [--filter-seeds 0 1 2 3 4 5]
-                             [--work DIR] [--office-frames 450] [--b-frames 200]
+                             [--sets office b] [--office-seeds 0 1 2 3] [--office-filter-seeds 0 ... 5]
+                             [--b-filter-seeds 0 ... 8] [--work DIR] [--office-frames 450] [--b-frames 200]
 
 Two sets of RGB sequences, no depth:
 
@@ -16,9 +16,10 @@ For each ``--weights`` entry (``perfect``: the ground-truth labels, ``shipped``:
 shipped network, else a state_dict file) each sequence is copied and labelled (``sedar
 segment [--weights W] --min-confidence M``; ``perfect`` keeps the simulator's labels in
 the office and runs ``sedar segment --from-labels`` on ``b``), then localised from a
-room-level start with every filter seed (``sedar localise SEQ --mode rays --init room
---seed F``) and scored (``sedar evaluate GT EST --json``). Prints one JSON line per run
-(aligned ATE RMSE m, ``success_1m``: the run ends within 1 m) and one summary line per
+room-level start with every filter seed of its set (``sedar localise SEQ --mode rays
+--init room --seed F``; by default 0-5 in the office and 0-8 on ``b``, as in the rules)
+and scored (``sedar evaluate GT EST --json``). Prints one JSON line per run (aligned ATE
+RMSE m, ``success_1m``: the run ends within 1 m) and one summary line per
 weights entry and set: runs within 1 m, the mean aligned ATE, and per sequence the mean
 ATE, its ratio to the perfect labels' mean when ``perfect`` is among the weights, and the
 count within 1 m. ``--min-confidence`` takes one value for all weights or one per entry.
@@ -176,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-confidence", type=float, nargs="+", default=[0.6])
     ap.add_argument("--sets", nargs="+", choices=("office", "b"), default=["office", "b"])
     ap.add_argument("--office-seeds", type=int, nargs="+", default=[0, 1, 2, 3])
-    ap.add_argument("--filter-seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
+    ap.add_argument("--office-filter-seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
+    ap.add_argument("--b-filter-seeds", type=int, nargs="+", default=list(range(9)))
     ap.add_argument("--office-frames", type=int, default=450)
     ap.add_argument("--b-frames", type=int, default=200)
     ap.add_argument("--work", type=Path, default=None, help="keep the sequences and runs here")
@@ -210,7 +212,8 @@ def all_runs(args: argparse.Namespace, confidences: list[float]) -> list[dict]:
                 for name, source in sources:
                     target = work / "runs" / f"{tag}_mc{confidence}" / set_name / name
                     labelled = labelled_copy(source, target, weights, confidence, set_name)
-                    for seed in args.filter_seeds:
+                    filter_seeds = args.office_filter_seeds if set_name == "office" else args.b_filter_seeds
+                    for seed in filter_seeds:
                         record = {"weights": weights, "min_confidence": confidence, "set": set_name}
                         record |= {
                             "sequence": name,

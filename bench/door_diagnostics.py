@@ -27,8 +27,7 @@ import torch
 from segmentation.camera import Camera
 from segmentation.data import EVAL_SEED_BASE, generated_maps, real_maps, render_set
 from segmentation.evaluate import DRAW_SEED_STEP, EVAL_SEED
-from segmentation.floorplan import DOOR, WALL
-from segmentation.render import CEILING, FLOOR, WINDOW
+from segmentation.render import CEILING, DOOR, FLOOR, WALL, WINDOW
 from segmentation.scanline import extract_scanline
 from segmentation.segment import label_frames
 from segmentation.weights_io import load_model
@@ -38,17 +37,26 @@ from segmentation.weights_io import load_model
 RANGE_BINS_M = (0.0, 1.0, 1.5, 2.0, 2.65, 3.5, 5.0, 8.0, 100.0)
 
 
-def door_widths_m(labels: np.ndarray, resolution: float) -> np.ndarray:
-    """f[K]: the long side of each 8-connected door region of a label grid, metres."""
-    doors = (labels == DOOR).astype(np.uint8)
+def class_id(semantic_map, name: str) -> int:
+    """The map's id of class ``name`` (-1 when the map has no such class)."""
+    return next((i for i, n in semantic_map.classes.items() if n == name), -1)
+
+
+def door_widths_m(labels: np.ndarray, resolution: float, door_id: int) -> np.ndarray:
+    """f[K]: the long side of each 8-connected region of ``door_id`` in a label grid, metres."""
+    doors = (labels == door_id).astype(np.uint8)
     count, _comp, stats, _ = cv2.connectedComponentsWithStats(doors, connectivity=8)
     return np.maximum(stats[1:count, cv2.CC_STAT_WIDTH], stats[1:count, cv2.CC_STAT_HEIGHT]) * resolution
 
 
 def width_summary(maps: list) -> dict:
-    """Door count, median and 90th percentile width (m), share over 1.4 m, door / wall cells."""
-    widths = np.concatenate([door_widths_m(m.labels, m.resolution) for _, m in maps])
-    ratio = [np.sum(m.labels == DOOR) / max(np.sum(m.labels == WALL), 1) for _, m in maps]
+    """Door count, median and 90th percentile width (m), share over 1.4 m, door / wall cells
+    (classes found by name in each map)."""
+    widths = np.concatenate([door_widths_m(m.labels, m.resolution, class_id(m, "door")) for _, m in maps])
+    ratio = [
+        np.sum(m.labels == class_id(m, "door")) / max(np.sum(m.labels == class_id(m, "wall")), 1)
+        for _, m in maps
+    ]
     return {
         "doors": int(widths.size),
         "median_m": round(float(np.median(widths)), 2),

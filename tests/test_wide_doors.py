@@ -76,7 +76,8 @@ def test_door_diagnostics_bins_columns_by_range() -> None:
     grid = np.zeros((20, 40), np.uint8)
     grid[2, 5:25] = DOOR  # 20 cells
     grid[10:14, 30] = DOOR  # 4 cells, vertical
-    assert sorted(door_widths_m(grid, 0.1).round(6)) == [0.4, 2.0]
+    assert sorted(door_widths_m(grid, 0.1, DOOR).round(6)) == [0.4, 2.0]
+    assert door_widths_m(grid, 0.1, 7).size == 0
     truth = np.array([DOOR] * 4 + [WALL] * 2, np.uint8)
     pred = np.array([WALL, WALL, DOOR, DOOR, WALL, DOOR], np.uint8)
     ranges = np.array([0.5, 0.7, 4.0, 4.2, 0.5, 0.6])

@@ -68,7 +68,7 @@ def source_sequences(set_name: str, work: Path, office_seeds: list[int], office_
     out = []
     if set_name == "office":
         for seed in office_seeds:
-            path = work / "office" / f"seed{seed}"
+            path = work / "office" / f"seed{seed}_{office_frames}frames"
             if not (path / "sequence.npz").exists():
                 cmd = ["simulate", "--out", str(path), "--frames", str(office_frames), "--columns", "160"]
                 run([*SEDAR, *cmd, "--no-range", "--rgb", "--seed", str(seed)])
@@ -76,7 +76,7 @@ def source_sequences(set_name: str, work: Path, office_seeds: list[int], office_
         return out
     script, _frames, sequences = RENDERERS["b"]
     for plan, name, seed in sequences:
-        path = work / "b" / name
+        path = work / "b" / f"{name}_{b_frames}frames"
         if not (path / "sequence.npz").exists():
             generator = [sys.executable, str(BENCH / script), str(floorplan_root() / plan), str(path)]
             run([*generator, "--frames", str(b_frames), "--seed", str(seed)])
@@ -97,7 +97,7 @@ def labelled_copy(source: Path, target: Path, weights: str, min_confidence: floa
             run([*SEDAR, "segment", str(target), "--from-labels", "--quiet"])
     else:
         cmd = [*SEDAR, "segment", str(target), "--min-confidence", str(min_confidence), "--quiet"]
-        run(cmd if weights == "shipped" else [*cmd, "--weights", weights])
+        run(cmd if weights == "shipped" else [*cmd, "--weights", str(Path(weights).resolve())])
     done.touch()
     return target
 
@@ -204,13 +204,13 @@ def all_runs(args: argparse.Namespace, confidences: list[float]) -> list[dict]:
     """Every run of ``args``' weights, sets and seeds, each printed as one JSON line when done."""
     runs: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        work = args.work or Path(tmp)
+        work = (args.work or Path(tmp)).resolve()  # the subprocesses run in the repository
         for set_name in args.sets:
             sources = source_sequences(set_name, work, args.office_seeds, args.office_frames, args.b_frames)
             for weights, confidence in zip(args.weights, confidences, strict=True):
                 tag = "perfect" if weights == "perfect" else weights_tag(weights_file(weights))
                 for name, source in sources:
-                    target = work / "runs" / f"{tag}_mc{confidence}" / set_name / name
+                    target = work / "runs" / f"{tag}_mc{confidence}" / set_name / source.name
                     labelled = labelled_copy(source, target, weights, confidence, set_name)
                     filter_seeds = args.office_filter_seeds if set_name == "office" else args.b_filter_seeds
                     for seed in filter_seeds:

@@ -25,8 +25,8 @@ import numpy as np
 import torch
 
 from segmentation.camera import Camera
-from segmentation.data import EVAL_SEED_BASE, generated_maps, real_maps, render_set
-from segmentation.evaluate import DRAW_SEED_STEP, EVAL_SEED
+from segmentation.data import EVAL_SEED_BASE, generated_maps, real_maps
+from segmentation.evaluate import DRAW_SEED_STEP, EVAL_SEED, render_draw
 from segmentation.render import CEILING, DOOR, FLOOR, WALL, WINDOW
 from segmentation.scanline import extract_scanline
 from segmentation.segment import label_frames
@@ -116,15 +116,16 @@ def main(argv: list[str] | None = None) -> None:
 
     camera = Camera.kinect()
     model = load_model(args.weights)
-    # as segmentation.evaluate renders its sets: generated from EVAL_SEED, real from EVAL_SEED + 1
-    for name, maps, frames_per_map, offset in (("real", real, 24, 1), ("generated", generated, 12, 0)):
-        columns = []
-        for draw in args.draws:
-            seed = EVAL_SEED + offset + DRAW_SEED_STEP * draw
-            frames = render_set(maps, frames_per_map, seed, camera, height_range=(1.0, 1.0))
+    # the test sets exactly as segmentation.evaluate renders them (its seeds, frames and 1.0 m camera)
+    as_evaluate = argparse.Namespace(camera_height=1.0, frames=12, real_frames=24, door_closeups=0)
+    columns: dict[str, list] = {"real": [], "generated": []}
+    for draw in args.draws:
+        drawn = render_draw(as_evaluate, camera, (generated, real, []), EVAL_SEED + DRAW_SEED_STEP * draw)
+        for name, frames in drawn.items():
             pred = label_frames(model, frames.rgb, camera, torch.device("cpu"), 32, True)
-            columns.append(scanline_columns(frames, pred, camera))
-        truth, guess, ranges = (np.concatenate(parts) for parts in zip(*columns, strict=True))
+            columns[name].append(scanline_columns(frames, pred, camera))
+    for name, parts in columns.items():
+        truth, guess, ranges = (np.concatenate(p) for p in zip(*parts, strict=True))
         door_share = round(float(np.mean(truth == DOOR)), 3)
         record = {"part": "by range", "set": name, "draws": args.draws, "door_share": door_share}
         print(json.dumps({**record, **range_binned(truth, guess, ranges)}), flush=True)

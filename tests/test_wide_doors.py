@@ -13,12 +13,14 @@ from sedar_jax.io.maps import FREE, OCCUPIED
 from segmentation.data import EVAL_SEED_BASE, generated_maps
 from segmentation.floorplan import DOOR, WALL, WIDE_DOOR_M, WINDOW, generate_building
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+
+from door_diagnostics import door_widths_m, range_binned
+
 
 def door_lengths_m(labels: np.ndarray, resolution: float) -> np.ndarray:
-    """f[K]: the long side of each 8-connected door region, metres."""
-    doors = (labels == DOOR).astype(np.uint8)
-    count, _comp, stats, _ = cv2.connectedComponentsWithStats(doors, connectivity=8)
-    return np.maximum(stats[1:count, cv2.CC_STAT_WIDTH], stats[1:count, cv2.CC_STAT_HEIGHT]) * resolution
+    """f[K]: the long side of each 8-connected door region, metres (bench/door_diagnostics.py's)."""
+    return door_widths_m(labels, resolution, DOOR)
 
 
 def reachable_share(m) -> float:
@@ -70,9 +72,6 @@ def test_wide_doors_are_wide_and_as_many_as_asked():
 def test_door_diagnostics_bins_columns_by_range() -> None:
     """bench/door_diagnostics.py: door widths of a hand-made grid, and the per-range
     shares of a hand-made scanline (a door called wall near, right far)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-    from door_diagnostics import door_widths_m, range_binned
-
     grid = np.zeros((20, 40), np.uint8)
     grid[2, 5:25] = DOOR  # 20 cells
     grid[10:14, 30] = DOOR  # 4 cells, vertical
